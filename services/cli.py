@@ -57,6 +57,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="output directory (default out/<scenario>)")
     p.add_argument("--rig", default=None, help="rig name (key prefix forcehil/<rig>/)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument(
+        "--separate-processes",
+        action="store_true",
+        help="lockstep: plant, ft_sensor and robot_server each in its own process too "
+        "(default: they share the supervisor's process, only the controller is remote; "
+        "same recording, faster)",
+    )
     _add_scenario_args(p)
     add_zenoh_args(p)
 

@@ -110,9 +110,12 @@ def run_scenario(
     controller_cmd: str | None = None,
     quiet: bool = True,
     zenoh_args: argparse.Namespace | None = None,
+    separate: bool = False,
 ) -> dict[str, Any]:
     """Run ``s`` and write recording.mcap, metrics.json, force.png (and logs) to ``out_dir``.
 
+    ``separate``: lockstep with every service in its own process (by default the
+    emulated hardware shares the supervisor's process; realtime always separates).
     Returns the metrics dict. Raises :class:`RunFailed` when the run did not complete.
     """
     out = Path(out_dir) if out_dir is not None else default_out_dir(s)
@@ -132,6 +135,7 @@ def run_scenario(
         quiet=quiet,
         zenoh_args=zenoh_args,
         finish=_finish,
+        separate=separate,
     )
 
 
@@ -148,6 +152,7 @@ def run_command(args: argparse.Namespace) -> int:
             controller_cmd=args.controller,
             quiet=args.quiet,
             zenoh_args=args,
+            separate=bool(getattr(args, "separate_processes", False)),
         )
     except RunFailed as exc:
         print(f"forcehil run: failed: {exc}", file=sys.stderr)

@@ -459,10 +459,33 @@ class _Progress:
         sys.stderr.flush()
 
 
+#: Lockstep by default hosts these beside the clock master (see ``separate``).
+EMULATOR_CORES: tuple[str, ...] = ("plant", "ft_sensor", "robot_server")
+
+
+def _local_emulator(s: Scenario, session: Any, external: bool) -> list[Any]:
+    """The emulated hardware's cores as lockstep :class:`LocalHost` s in this process."""
+    from services.assembly import build_core
+    from services.runtime.service_host import DEFAULT_WAIT_TIMEOUT_S, HostOptions, local_hosts
+
+    cores = [build_core(n, s, "lockstep") for n in EMULATOR_CORES]
+    return local_hosts(cores, session, lambda c: HostOptions(
+        rig=s.rig, runtime="lockstep", wait_timeout_s=DEFAULT_WAIT_TIMEOUT_S,
+        await_external_reply=external and c.name == "robot_server"))
+
+
 def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str | None,
                   quiet: bool, zenoh_args: argparse.Namespace | None,
-                  finish: Callable[..., dict[str, Any]]) -> dict[str, Any]:
-    """Run ``s`` across processes (see the module docstring). Raises RunFailed."""
+                  finish: Callable[..., dict[str, Any]],
+                  separate: bool = False) -> dict[str, Any]:
+    """Run ``s`` across processes (see the module docstring). Raises RunFailed.
+
+    Lockstep hosts the emulated hardware (plant, ft_sensor, robot_server) in this
+    process beside the clock master, so only the controller's rounds cost Zenoh
+    hops; the controller (built-in or ``controller_cmd``) and the recorder are
+    processes of their own. ``separate`` gives every service its own process in
+    lockstep too, as realtime always does (same recording, slower).
+    """
     from services.launcher import RunFailed
     from services.runtime.lockstep import ClockMaster, LockstepError
     from services.runtime.zenoh_session import (
@@ -502,7 +525,8 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
     external = controller_cmd is not None
     env = dict(os.environ)
     env["PYTHONUNBUFFERED"] = "1"
-    names = ["plant", "ft_sensor", "robot_server"] + ([] if external else ["controller"])
+    hosted = runtime == "lockstep" and not separate
+    names = ([] if hosted else list(EMULATOR_CORES)) + ([] if external else ["controller"])
     procs: list[ServiceProcess] = []
     t_start = time.monotonic()
     progress = _Progress(s, not quiet)
@@ -546,13 +570,26 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
                                             f"{p.popen.returncode}:\n{p.tail()}")
 
                 if runtime == "lockstep":
-                    master = ClockMaster(session, s.rig, participant_specs(not external),
-                                         s.duration_ns, start_timeout_s=120.0)
+                    # The external controller is no participant: nothing else makes sure
+                    # its subscriber is there before the first sample goes out.
+                    if external and not watcher.wait_for(["controller"], CONTROLLER_GRACE_S):
+                        check_children()
+                        print("forcehil run: no controller liveliness token "
+                              f"(forcehil/{s.rig}/alive/controller) within "
+                              f"{CONTROLLER_GRACE_S:.0f} s; starting anyway", file=sys.stderr)
+                    local = _local_emulator(s, session, external) if hosted else []
+                    specs = [p for p in participant_specs(not external)
+                             if not hosted or p.name not in EMULATOR_CORES]
+                    master = ClockMaster(session, s.rig, specs, s.duration_ns,
+                                         start_timeout_s=120.0, local=local)
                     result: dict[str, Any] = {}
 
                     def drive() -> None:
                         try:
-                            result["summary"] = master.run()
+                            with contextlib.ExitStack() as stack:
+                                for lh in local:
+                                    stack.enter_context(lh)
+                                result["summary"] = master.run()
                         except LockstepError as exc:
                             result["error"] = str(exc)
                         except Exception as exc:  # reported below as the run's failure

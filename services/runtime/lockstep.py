@@ -23,6 +23,7 @@ import json
 import sys
 import threading
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Generator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -43,6 +44,7 @@ __all__ = [
     "MASTER_NAME",
     "PASSIVE_PREFIX",
     "ClockMaster",
+    "InProcessParticipant",
     "LockstepError",
     "LockstepSummary",
     "ParticipantSpec",
@@ -111,12 +113,44 @@ def spec_of(core: ServiceCore | type[ServiceCore]) -> ParticipantSpec:
                            passive)
 
 
+class InProcessParticipant(ABC):
+    """A participant the master drives by plain calls in its own process: no hop.
+
+    Hosting the emulated hardware (plant, sensor, robot server) beside the master
+    leaves Zenoh hops only where a remote participant (the controller) takes part:
+    instants where only local participants act cost no message round trip at all.
+    Its rounds have the same semantics as a remote host's (``ServiceHost``); local
+    participants must all come before every remote one in ``SERVICE_ORDER``.
+    ``services.runtime.service_host.LocalHost`` is the implementation.
+    """
+
+    spec: ParticipantSpec
+
+    @abstractmethod
+    def start(self, t_ns: int, participants: Sequence[str]) -> StepDone:
+        """Round 0: start the core; ``participants`` names every participant."""
+
+    @abstractmethod
+    def run_round(self, t_ns: int, rnd: int, manifest: dict[str, int]) -> StepDone:
+        """Handle, at ``t_ns``, every message up to the seqs of ``manifest``
+        (``"<producer>/<topic>" -> last seq``), then a due timer; report like a host."""
+
+    @abstractmethod
+    def finish(self, t_ns: int) -> None:
+        """The run is over at ``t_ns`` (final statistics)."""
+
+
+
 @dataclass
 class LockstepSummary:
+    """What a run did: ``ticked`` counts participant activations (local ones too),
+    ``ticks_sent`` the ``ClockTick`` messages (the hops that cost)."""
+
     final_ns: int = 0
     instants: int = 0
     passes: int = 0
     ticked: int = 0
+    ticks_sent: int = 0
     wall_s: float = 0.0
     published: dict[str, int] = field(default_factory=dict)
 
@@ -133,16 +167,27 @@ class ClockMaster:
                  until_ns: int, *, start_ns: int = 0,
                  round_timeout_s: float = DEFAULT_ROUND_TIMEOUT_S,
                  start_timeout_s: float = DEFAULT_START_TIMEOUT_S,
-                 max_passes: int = DEFAULT_MAX_PASSES) -> None:
+                 max_passes: int = DEFAULT_MAX_PASSES,
+                 local: Sequence[InProcessParticipant] = ()) -> None:
         validate_rig(rig)
-        names = [p.name for p in participants]
+        names = [p.name for p in participants] + [lp.spec.name for lp in local]
         if len(set(names)) != len(names):
             raise ValueError(f"participants: duplicate names in {names}")
         if until_ns < start_ns:
             raise ValueError(f"until_ns {until_ns} is before start_ns {start_ns}")
         self.session = session
         self.rig = rig
-        self.parts = sorted(participants, key=lambda p: SERVICE_ORDER.index(p.name))
+        self.parts = sorted([*participants, *(lp.spec for lp in local)],
+                            key=lambda p: SERVICE_ORDER.index(p.name))
+        self.local = {lp.spec.name: lp for lp in local}
+        if local and participants:
+            last_local = max(SERVICE_ORDER.index(n) for n in self.local)
+            first_remote = min(SERVICE_ORDER.index(p.name) for p in participants)
+            if last_local > first_remote:
+                raise ValueError(
+                    f"local participants {sorted(self.local)} must all come before the remote "
+                    f"ones {[p.name for p in participants]} in SERVICE_ORDER")
+        self.remote = [p for p in self.parts if p.name not in self.local]
         self.until_ns = until_ns
         self.start_ns = start_ns
         self.round_timeout_s = round_timeout_s
@@ -179,6 +224,9 @@ class ClockMaster:
             return
         with self._cond:
             self._dones[(d.source, d.round)] = d
+            if self.local:  # _run_here waits for it
+                self._cond.notify_all()
+                return
             aw = self._awaiting
             if aw is not None and self._gen is not None and not self._driving \
                     and self._error is None and all((n, aw[0]) in self._dones for n in aw[1]):
@@ -213,21 +261,21 @@ class ClockMaster:
     def run(self) -> LockstepSummary:
         rig, s = self.rig, self.session
         subs = [s.declare_subscriber(key(rig, Topic.CLOCK_DONE, p.name), self._on_done)
-                for p in self.parts]
+                for p in self.remote]
         pub_tick = s.declare_publisher(key(rig, Topic.CLOCK_TICK), express=True,
                                        congestion_control=zenoh.CongestionControl.BLOCK)
         pub_events = s.declare_publisher(key(rig, Topic.EVENTS))
         t = self.start_ns
         try:
             with announce(s, rig, MASTER_NAME), LivelinessWatcher(s, rig, self._on_alive) as w:
-                names = [p.name for p in self.parts]
+                names = [p.name for p in self.remote]
                 if not w.wait_for(names, self.start_timeout_s):
                     missing = sorted(set(names) - w.alive())
                     raise LockstepError(
                         f"participants {missing} not alive within {self.start_timeout_s} s"
                     )
                 try:
-                    return self._run(pub_tick)
+                    return self._run_here(pub_tick) if self.local else self._run(pub_tick)
                 except LockstepError as exc:
                     self._fail(pub_events, pub_tick, t, str(exc))
                     raise
@@ -267,6 +315,35 @@ class ClockMaster:
                 raise self._error
             assert self._result is not None
             return self._result
+
+    def _run_here(self, pub_tick: Any) -> LockstepSummary:
+        """With local participants: drive :meth:`_plan` from this thread. A local round
+        may wait for messages that arrive on Zenoh's threads, so it never runs on one."""
+        gen = self._plan(pub_tick)
+        value: dict[str, StepDone] | None = None
+        while True:
+            try:
+                r, names, timeout_s, t = gen.send(value)  # type: ignore[arg-type]
+            except StopIteration as stop:
+                return stop.value  # type: ignore[no-any-return]
+            except LockstepError:
+                raise
+            except Exception as exc:  # a local core failed, or the plan itself
+                raise LockstepError(f"{type(exc).__name__}: {exc}") from exc
+            deadline = time.monotonic() + timeout_s
+            with self._cond:
+                while not all((n, r) in self._dones for n in names):
+                    if self._lost:
+                        raise LockstepError(f"participant {self._lost[0]} disappeared "
+                                            f"(liveliness lost) at t={t} ns")
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        missing = [n for n in names if (n, r) not in self._dones]
+                        extra = f"; undecodable StepDone: {self._bad[-1]}" if self._bad else ""
+                        raise LockstepError(f"round {r} at t={t} ns: no StepDone from "
+                                            f"{missing} within {timeout_s:.1f} s{extra}")
+                    self._cond.wait(left)
+                value = {n: self._dones.pop((n, r)) for n in names}
 
     def _drive(self, value: dict[str, StepDone] | None) -> None:
         """(Lock held.) Resume the plan with ``value`` until it waits for missing dones."""
@@ -328,10 +405,16 @@ class ClockMaster:
             wake[name] = None if d.next_wakeup_ns < 0 else d.next_wakeup_ns
 
         # Round 0: every participant starts (core.start) and reports its wake-up and
-        # its core's passive inputs.
+        # its core's passive inputs. The tick names the local ones too: remote hosts
+        # learn the participants from it.
+        local = self.local
+        remote_names = [n for n in names if n not in local]
+        dones_local = {n: lp.start(self.start_ns, names) for n, lp in local.items()}
         r = self._tick(pub_tick, self.start_ns, {n: 0 for n in names}, {})
+        summary.ticks_sent += 1
         passive: dict[str, frozenset[Topic]] = {}
-        dones0 = yield (r, names, self.start_timeout_s, self.start_ns)
+        dones0 = yield (r, remote_names, self.start_timeout_s, self.start_ns)
+        dones0 = {**dones0, **dones_local}
         for p in parts:
             d = dones0[p.name]
             reported = frozenset(Topic(k[len(PASSIVE_PREFIX):]) for k in d.published
@@ -371,12 +454,40 @@ class ClockMaster:
         def unhandled(p: str, keys: list[str]) -> bool:
             return any(counts.get(k, -1) > consumed.get((p, k), -1) for k in keys)
 
+        remote_bits = sum(bit[p.name] for p in parts if p.name not in local)
+        by_name = {p.name: p for p in parts}
+
         def run_pass(T: int, active: dict[str, int]) -> _Steps:
-            manifest = dict(counts)
-            r = self._tick(pub_tick, T, active, manifest)
-            summary.ticked += len(active)
-            dones = yield (r, list(active), self.round_timeout_s, T)
+            # Local participants first (they all precede the remote ones): each sees
+            # what the earlier ones published in this pass, as a remote one would.
+            for name in active:
+                lp = local.get(name)
+                if lp is None:
+                    continue
+                self._round += 1
+                d = lp.run_round(T, self._round, counts)
+                summary.ticked += 1
+                for k in feeds[name]:
+                    consumed[(name, k)] = counts.get(k, -1)
+                absorb(name, d)
+            remote: dict[str, int] = {}
             for name, deps in active.items():
+                if name in local:
+                    continue
+                p = by_name[name]
+                deps &= remote_bits  # local results are in the manifest already
+                if deps == 0 and not p.lazy and wake.get(name) != T \
+                        and not unhandled(name, activating[name]):
+                    continue  # activated by a local producer that had nothing for it
+                remote[name] = deps
+            if not remote:
+                return
+            manifest = dict(counts)
+            r = self._tick(pub_tick, T, remote, manifest)
+            summary.ticks_sent += 1
+            summary.ticked += len(remote)
+            dones = yield (r, list(remote), self.round_timeout_s, T)
+            for name, deps in remote.items():
                 pub = {qn: dones[qn].published for qn, _ in producers[name] if deps & bit[qn]}
                 for k in feeds[name]:
                     qn, _, tv = k.partition("/")
@@ -438,6 +549,9 @@ class ClockMaster:
             yield from run_pass(T, flush)
             summary.passes += 1
         self._tick(pub_tick, T, {}, dict(counts), stop=True)
+        summary.ticks_sent += 1
+        for lp in local.values():
+            lp.finish(T)
         summary.wall_s = time.perf_counter() - t0_wall
         summary.published = {k: v + 1 for k, v in counts.items()}
         return summary

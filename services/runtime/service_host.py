@@ -15,6 +15,7 @@ Run as ``python -m services.runtime.service_host --factory MODULE:CALLABLE
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import json
 import signal
@@ -44,7 +45,12 @@ from protocol import (
     validate_rig,
 )
 from services.core import SERVICE_ORDER, Outbound, ServiceCore
-from services.runtime.lockstep import MASTER_NAME, PASSIVE_PREFIX
+from services.runtime.lockstep import (
+    MASTER_NAME,
+    PASSIVE_PREFIX,
+    InProcessParticipant,
+    spec_of,
+)
 from services.runtime.zenoh_session import (
     LivelinessWatcher,
     add_zenoh_args,
@@ -60,8 +66,10 @@ __all__ = [
     "START_UNTIL_KEY",
     "HostError",
     "HostOptions",
+    "LocalHost",
     "ServiceHost",
     "load_factory",
+    "local_hosts",
     "main",
     "percentile",
 ]
@@ -150,6 +158,7 @@ class ServiceHost:
         self.participants: set[str] = set()
         self.invalid_count = 0
         self._pubs: dict[tuple[Topic, str], Any] = {}
+        self._express_data = options.runtime == "lockstep"
         self._handled: dict[tuple[str, str], int] = {}
         self._host_seq: dict[str, int] = {}
         self._now = 0
@@ -191,7 +200,7 @@ class ServiceHost:
             # plant puts truth only at its consumers' instants). Realtime: data goes
             # batched (express costs a syscall per put per peer: the realtime plant
             # puts one GroundTruth per step); clock messages go express.
-            express = (self.opt.runtime == "lockstep"
+            express = (self._express_data
                        or topic in (Topic.CLOCK_DONE, Topic.CLOCK_TICK))
             p = self.session.declare_publisher(
                 k, congestion_control=zenoh.CongestionControl.BLOCK, express=express)
@@ -438,37 +447,43 @@ class ServiceHost:
             self._done(tick)
 
     def _done(self, tick: ClockTick) -> None:
+        d = self._done_msg(tick.time_ns, tick.round)
+        self._pub(Topic.CLOCK_DONE, self.name).put(encode(d))
+
+    def _done_msg(self, T: int, rnd: int) -> StepDone:
         w = self.core.next_wakeup_ns()
         published = {t: n - 1 for t, n in self.core.published_counts().items()}
-        if tick.round == 0:  # the master learns the core's passive inputs from it
+        if rnd == 0:  # the master learns the core's passive inputs from it
             for t in self.core.passive_inputs:
                 published[PASSIVE_PREFIX + Topic(t).value] = 0
-        d = StepDone(seq=self._host_msg_seq("done"), stamp_ns=tick.time_ns, source=self.name,
-                     round=tick.round, next_wakeup_ns=-1 if w is None else w,
-                     published=published)
-        self._pub(Topic.CLOCK_DONE, self.name).put(encode(d))
+        return StepDone(seq=self._host_msg_seq("done"), stamp_ns=T, source=self.name,
+                        round=rnd, next_wakeup_ns=-1 if w is None else w,
+                        published=published)
 
     def _ready(self, tick: ClockTick) -> dict[tuple[str, str], int] | None:
         """(Inbox lock held.) The round's targets once its dependencies' ``StepDone``s
         and every target message are in; ``None`` while something is missing."""
+        return self._ready_for(tick.round, tick.active[self.name], tick.manifest)
+
+    def _ready_for(self, rnd: int, deps_mask: int,
+                   manifest: dict[str, int]) -> dict[tuple[str, str], int] | None:
         inbox = self.inbox
         cached = self._targets
-        if cached is None or cached[0] != tick.round:
-            deps_mask = tick.active[self.name]
+        if cached is None or cached[0] != rnd:
             deps = [n for i, n in enumerate(SERVICE_ORDER) if deps_mask >> i & 1]
-            if not all((q, tick.round) in inbox.dones for q in deps):
+            if not all((q, rnd) in inbox.dones for q in deps):
                 return None
-            dones = {q: inbox.dones.pop((q, tick.round)) for q in deps}
+            dones = {q: inbox.dones.pop((q, rnd)) for q in deps}
             targets: dict[tuple[str, str], int] = {}
             for q in self.participants:
                 if q == self.name:
                     continue
                 for tv in self._input_values:
                     last = (dones[q].published.get(tv, -1) if q in dones
-                            else tick.manifest.get(f"{q}/{tv}", -1))
+                            else manifest.get(f"{q}/{tv}", -1))
                     if last > self._handled.get((q, tv), -1):
                         targets[(q, tv)] = last
-            cached = self._targets = (tick.round, targets)
+            cached = self._targets = (rnd, targets)
         for (q, tv), last in cached[1].items():
             got = inbox.data.get((q, tv), {})
             for sq in range(self._handled.get((q, tv), -1) + 1, last + 1):
@@ -510,7 +525,10 @@ class ServiceHost:
 
     def _handle(self, tick: ClockTick, deliveries: list[tuple[int, int, int, Topic, Message]],
                 invalid: list[tuple[Topic, DecodeError]], t_wait: int) -> None:
-        T = tick.time_ns
+        self._handle_at(tick.time_ns, deliveries, invalid, t_wait)
+
+    def _handle_at(self, T: int, deliveries: list[tuple[int, int, int, Topic, Message]],
+                   invalid: list[tuple[Topic, DecodeError]], t_wait: int) -> None:
         t_busy = time.perf_counter_ns()
         self._wait_ns.append(t_busy - t_wait)
         self._rounds += 1
@@ -766,6 +784,144 @@ class ServiceHost:
             del self._fire_dev_ns[:50_000]
         if len(self._periods_ns) > 100_000:
             del self._periods_ns[:50_000], self._devs[:50_000]
+
+
+class _LocalServiceHost(ServiceHost):
+    """A host whose core's messages also go, in memory, to the cores hosted beside it."""
+
+    def __init__(self, core: ServiceCore, session: zenoh.Session, options: HostOptions) -> None:
+        super().__init__(core, session, options)
+        #: topic -> inboxes of the other local hosts that consume it
+        self.local_consumers: dict[Topic, list[_Inbox]] = {}
+        # Batched puts cost ~5 µs against ~30-60 µs express (one syscall per peer),
+        # and a local host puts every message of the emulated hardware; the master's
+        # express tick right after a round pushes them out, and unticked batches
+        # still leave within tens of µs (notes/zenoh.md: RTT 232 vs 189 µs).
+        self._express_data = False
+
+    def publish(self, outs: list[Outbound]) -> None:
+        for ob in outs:
+            self._pub(ob.topic, ob.suffix).put(encode(ob.message))
+            if ob.suffix:
+                continue  # suffixed keys are never a core input
+            # No lock: only this thread writes these (source, topic) entries and
+            # takes from them; zenoh's threads write other sources' (GIL-atomic ops).
+            for inbox in self.local_consumers.get(ob.topic, ()):
+                inbox.data.setdefault((self.name, ob.topic.value), {})[
+                    ob.message.seq] = ob.message
+
+
+class LocalHost(InProcessParticipant):
+    """One core that a :class:`~services.runtime.lockstep.ClockMaster` drives in its own
+    process: the same round semantics as a :class:`ServiceHost` in its own process
+    (deliveries, lazy stepping, an external controller's reply), with no hop.
+
+    Its messages still go out on Zenoh (the recorder, remote participants); cores
+    hosted together also get each other's in memory, so an input that only local
+    cores produce is not subscribed at all. Build a set with :func:`local_hosts`
+    and use each as a context manager (subscribers and liveliness token).
+    """
+
+    def __init__(self, core: ServiceCore, session: zenoh.Session, options: HostOptions,
+                 subscribe: Sequence[Topic]) -> None:
+        if options.runtime != "lockstep":
+            raise ValueError("a LocalHost runs in lockstep only")
+        self.host = _LocalServiceHost(core, session, options)
+        self.spec = spec_of(core)
+        self._subscribe = tuple(subscribe)
+        self._stack: contextlib.ExitStack | None = None
+
+    def __enter__(self) -> LocalHost:
+        h = self.host
+        stack = contextlib.ExitStack()
+        try:
+            for t in self._subscribe:
+                sub = h.session.declare_subscriber(key(h.opt.rig, t), h._on_input(t))
+                stack.callback(sub.undeclare)
+            stack.enter_context(announce(h.session, h.opt.rig, h.name))
+        except BaseException:
+            stack.close()
+            raise
+        self._stack = stack
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._stack is not None:
+            self._stack.close()
+            self._stack = None
+
+    def start(self, t_ns: int, participants: Sequence[str]) -> StepDone:
+        h = self.host
+        h.participants = set(participants)
+        h._now = t_ns
+        for t in (*h.core.outputs, Topic.EVENTS):
+            h._pub(Topic(t))
+        h._pub(Topic.STATS, h.name)
+
+        def go() -> StepDone:
+            h.publish(h.core.start(t_ns))
+            return h._done_msg(t_ns, 0)
+        return self._guard(go)
+
+    def run_round(self, t_ns: int, rnd: int, manifest: dict[str, int]) -> StepDone:
+        h = self.host
+
+        def go() -> StepDone:
+            t_wait = time.perf_counter_ns()
+            with h.inbox.cond:
+                # Remote producers' messages were put before their StepDone; wait
+                # (bounded) in case the transport hands them over later.
+                h._wait(lambda: h._ready_for(rnd, 0, manifest) is not None,
+                        lambda: f"messages {h._targets[1] if h._targets else {}} "
+                                f"in round {rnd} (t={t_ns} ns)")
+                targets = h._ready_for(rnd, 0, manifest)
+                assert targets is not None
+                deliveries, invalid = h._take(targets)
+            h._handle_at(t_ns, deliveries, invalid, t_wait)
+            return h._done_msg(t_ns, rnd)
+        return self._guard(go)
+
+    def finish(self, t_ns: int) -> None:
+        h = self.host
+        h._now = t_ns
+        if h.opt.stats:
+            h._pub(Topic.STATS, h.name).put(encode(h.stats()))
+
+    def _guard(self, fn: Callable[[], StepDone]) -> StepDone:
+        """Run ``fn``; a failure is also said on the bus, like a host process would."""
+        try:
+            return fn()
+        except Exception as exc:
+            detail = f"{self.host.name}: {type(exc).__name__}: {exc}"
+            try:
+                self.host.publish_error(detail)
+            except Exception as exc2:  # the session itself may be gone
+                print(f"local host {self.host.name}: could not publish the error: {exc2}",
+                      file=sys.stderr)
+            raise HostError(detail) from exc
+
+
+def local_hosts(cores: Sequence[ServiceCore], session: zenoh.Session,
+                options: Callable[[ServiceCore], HostOptions]) -> list[LocalHost]:
+    """:class:`LocalHost` s for ``cores`` (one process), wired to each other.
+
+    ``options(core)`` gives each one's :class:`HostOptions`. An input some other
+    core here produces is delivered in memory and not subscribed.
+    """
+    outputs = {c.name: {Topic(t) for t in c.outputs} for c in cores}
+    hosts: list[LocalHost] = []
+    for c in cores:
+        subscribe = [Topic(t) for t in c.inputs
+                     if not any(Topic(t) in outs for n, outs in outputs.items() if n != c.name)]
+        hosts.append(LocalHost(c, session, options(c), subscribe))
+    for h in hosts:
+        for other in hosts:
+            if other is not h:
+                for t in other.host.core.inputs:
+                    if Topic(t) in outputs[h.host.name]:
+                        h.host.local_consumers.setdefault(Topic(t), []).append(
+                            other.host.inbox)
+    return hosts
 
 
 def load_factory(spec: str) -> Callable[..., ServiceCore]:

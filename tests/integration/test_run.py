@@ -35,10 +35,11 @@ def small(duration_s: float = 2.0, *extra: str):
     return load_scenario("default", ["plant=spring1d", *extra], duration_s=duration_s)
 
 
-def test_lockstep_recording_identical_to_inprocess(tmp_path: Path) -> None:
+@pytest.mark.parametrize("separate", [False, True], ids=["hosted", "separate"])
+def test_lockstep_recording_identical_to_inprocess(tmp_path: Path, separate: bool) -> None:
     s = small(2.0)
     m_ip = run_scenario(s, "inprocess", tmp_path / "ip")
-    m_ls = run_scenario(s, "lockstep", tmp_path / "ls")
+    m_ls = run_scenario(s, "lockstep", tmp_path / "ls", separate=separate)
     a, b = streams(tmp_path / "ip" / "recording.mcap"), streams(tmp_path / "ls" / "recording.mcap")
     assert set(a) == set(b)
     # truth at the sensor's (50 ms) and robot's (8 ms) instants, the steps between in traces
@@ -53,8 +54,25 @@ def test_lockstep_recording_identical_to_inprocess(tmp_path: Path) -> None:
     assert m_ip["peak_force_N"] == m_ls["peak_force_N"]
     for f in ("recording.mcap", "metrics.json", "force.png"):
         assert (tmp_path / "ls" / f).stat().st_size > 0
+    # hosted: the emulated hardware runs in the supervisor, the controller is remote
+    emulator = {"plant.log", "ft_sensor.log", "robot_server.log"} if separate else set()
     assert {p.name for p in (tmp_path / "ls" / "logs").iterdir()} == {
-        "plant.log", "ft_sensor.log", "robot_server.log", "controller.log", "recorder.log"}
+        *emulator, "controller.log", "recorder.log"}
+    # every core still reported its statistics
+    assert set(m_ls["services"]) >= {"plant", "ft_sensor", "robot_server", "controller"}
+
+
+def test_hosted_lockstep_identical_to_inprocess_pybullet_xmate(tmp_path: Path) -> None:
+    """The Xmate7Pro stack (1 ms robot, 4 ms sensor) on the PyBullet arm, hosted lockstep."""
+    s = load_scenario("group3_flat", [], duration_s=0.6)
+    run_scenario(s, "inprocess", tmp_path / "ip")
+    m_ls = run_scenario(s, "lockstep", tmp_path / "ls")
+    a, b = streams(tmp_path / "ip" / "recording.mcap"), streams(tmp_path / "ls" / "recording.mcap")
+    assert set(a) == set(b)
+    assert len(a[f"forcehil/{s.rig}/robot/command"]) > 100
+    for k in a:
+        assert a[k] == b[k], k
+    assert m_ls["recording_complete"] is True
 
 
 def test_realtime_run_reports_timing(tmp_path: Path) -> None:
@@ -84,11 +102,13 @@ def _cmdline(pid: int) -> str:
     return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
 
 
-@pytest.mark.parametrize("victim", ["plant", "controller"])
-def test_killing_a_service_stops_the_run_and_names_it(tmp_path: Path, victim: str) -> None:
+@pytest.mark.parametrize(("victim", "separate"), [("plant", True), ("controller", False)])
+def test_killing_a_service_stops_the_run_and_names_it(tmp_path: Path, victim: str,
+                                                      separate: bool) -> None:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     cmd = [sys.executable, "-m", "services.cli", "run", "default", "--runtime", "lockstep",
-           "--set", "plant=spring1d", "--duration", "120", "--out", str(tmp_path), "--quiet"]
+           "--set", "plant=spring1d", "--duration", "120", "--out", str(tmp_path), "--quiet",
+           *(["--separate-processes"] if separate else [])]
     launcher = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
     try:
         # Readiness: wait until the victim is running and the run has begun recording.
