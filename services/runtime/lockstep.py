@@ -26,7 +26,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Generator, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import zenoh
 
@@ -45,6 +45,7 @@ __all__ = [
     "PASSIVE_PREFIX",
     "ClockMaster",
     "InProcessParticipant",
+    "LocalDone",
     "LockstepError",
     "LockstepSummary",
     "ParticipantSpec",
@@ -113,6 +114,14 @@ def spec_of(core: ServiceCore | type[ServiceCore]) -> ParticipantSpec:
                            passive)
 
 
+class LocalDone(NamedTuple):
+    """What an in-process participant reports after a round: a ``StepDone``'s content
+    (``next_wakeup_ns`` -1 for none; ``published``: topic -> last seq), unvalidated."""
+
+    next_wakeup_ns: int
+    published: dict[str, int]
+
+
 class InProcessParticipant(ABC):
     """A participant the master drives by plain calls in its own process: no hop.
 
@@ -127,11 +136,11 @@ class InProcessParticipant(ABC):
     spec: ParticipantSpec
 
     @abstractmethod
-    def start(self, t_ns: int, participants: Sequence[str]) -> StepDone:
+    def start(self, t_ns: int, participants: Sequence[str]) -> LocalDone:
         """Round 0: start the core; ``participants`` names every participant."""
 
     @abstractmethod
-    def run_round(self, t_ns: int, rnd: int, manifest: dict[str, int]) -> StepDone:
+    def run_round(self, t_ns: int, rnd: int, manifest: dict[str, int]) -> LocalDone:
         """Handle, at ``t_ns``, every message up to the seqs of ``manifest``
         (``"<producer>/<topic>" -> last seq``), then a due timer; report like a host."""
 
@@ -391,7 +400,7 @@ class ClockMaster:
         consumed_topics = {t.value for t in self._consumed}
         undeclared = {p.name: consumed_topics - {t.value for t in p.outputs} for p in parts}
 
-        def absorb(name: str, d: StepDone) -> None:
+        def absorb(name: str, d: StepDone | LocalDone) -> None:
             bad = undeclared[name]
             for topic, last in d.published.items():
                 if topic in bad:
@@ -414,9 +423,8 @@ class ClockMaster:
         summary.ticks_sent += 1
         passive: dict[str, frozenset[Topic]] = {}
         dones0 = yield (r, remote_names, self.start_timeout_s, self.start_ns)
-        dones0 = {**dones0, **dones_local}
         for p in parts:
-            d = dones0[p.name]
+            d: StepDone | LocalDone = dones_local[p.name] if p.name in local else dones0[p.name]
             reported = frozenset(Topic(k[len(PASSIVE_PREFIX):]) for k in d.published
                                  if k.startswith(PASSIVE_PREFIX))
             if p.passive and reported and frozenset(p.passive) != reported:
@@ -494,8 +502,8 @@ class ClockMaster:
                     src = pub.get(qn)
                     consumed[(name, k)] = (src.get(tv, -1) if src is not None
                                            else manifest.get(k, -1))
-            for name, d in dones.items():
-                absorb(name, d)
+            for name, rd in dones.items():
+                absorb(name, rd)
 
         T = self.start_ns
         while True:

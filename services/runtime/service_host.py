@@ -49,6 +49,7 @@ from services.runtime.lockstep import (
     MASTER_NAME,
     PASSIVE_PREFIX,
     InProcessParticipant,
+    LocalDone,
     spec_of,
 )
 from services.runtime.zenoh_session import (
@@ -180,6 +181,7 @@ class ServiceHost:
         #: lockstep: what the main thread waits for (inbox lock held); None: wake always
         self._waiting: Callable[[], bool] | None = None
         self._input_values = [Topic(t).value for t in core.inputs]
+        self._feed_cache: tuple[set[str], list[tuple[str, str, str]]] | None = None
         self._targets: tuple[int, dict[tuple[str, str], int]] | None = None
         # lockstep rounds run from the callbacks (see _pump)
         self._cb_mode = False
@@ -475,14 +477,12 @@ class ServiceHost:
                 return None
             dones = {q: inbox.dones.pop((q, rnd)) for q in deps}
             targets: dict[tuple[str, str], int] = {}
-            for q in self.participants:
-                if q == self.name:
-                    continue
-                for tv in self._input_values:
-                    last = (dones[q].published.get(tv, -1) if q in dones
-                            else manifest.get(f"{q}/{tv}", -1))
-                    if last > self._handled.get((q, tv), -1):
-                        targets[(q, tv)] = last
+            handled = self._handled
+            for q, tv, k in self._feeds():
+                d = dones.get(q)
+                last = d.published.get(tv, -1) if d is not None else manifest.get(k, -1)
+                if last > handled.get((q, tv), -1):
+                    targets[(q, tv)] = last
             cached = self._targets = (rnd, targets)
         for (q, tv), last in cached[1].items():
             got = inbox.data.get((q, tv), {})
@@ -490,6 +490,15 @@ class ServiceHost:
                 if sq not in got:
                     return None
         return cached[1]
+
+    def _feeds(self) -> list[tuple[str, str, str]]:
+        """(producer, topic value, manifest key) of every input from another participant."""
+        c = self._feed_cache
+        if c is None or c[0] is not self.participants:
+            keys = [(q, tv, f"{q}/{tv}") for q in sorted(self.participants) if q != self.name
+                    for tv in self._input_values]
+            c = self._feed_cache = (self.participants, keys)
+        return c[1]
 
     def _missing(self, tick: ClockTick) -> str:
         """What round ``tick`` still waits for (for a timeout's message)."""
@@ -850,7 +859,7 @@ class LocalHost(InProcessParticipant):
             self._stack.close()
             self._stack = None
 
-    def start(self, t_ns: int, participants: Sequence[str]) -> StepDone:
+    def start(self, t_ns: int, participants: Sequence[str]) -> LocalDone:
         h = self.host
         h.participants = set(participants)
         h._now = t_ns
@@ -858,15 +867,16 @@ class LocalHost(InProcessParticipant):
             h._pub(Topic(t))
         h._pub(Topic.STATS, h.name)
 
-        def go() -> StepDone:
+        def go() -> LocalDone:
             h.publish(h.core.start(t_ns))
-            return h._done_msg(t_ns, 0)
+            d = h._done_msg(t_ns, 0)
+            return LocalDone(d.next_wakeup_ns, dict(d.published))
         return self._guard(go)
 
-    def run_round(self, t_ns: int, rnd: int, manifest: dict[str, int]) -> StepDone:
+    def run_round(self, t_ns: int, rnd: int, manifest: dict[str, int]) -> LocalDone:
         h = self.host
 
-        def go() -> StepDone:
+        def go() -> LocalDone:
             t_wait = time.perf_counter_ns()
             with h.inbox.cond:
                 # Remote producers' messages were put before their StepDone; wait
@@ -878,7 +888,9 @@ class LocalHost(InProcessParticipant):
                 assert targets is not None
                 deliveries, invalid = h._take(targets)
             h._handle_at(t_ns, deliveries, invalid, t_wait)
-            return h._done_msg(t_ns, rnd)
+            w = h.core.next_wakeup_ns()
+            return LocalDone(-1 if w is None else w,
+                             {t: n - 1 for t, n in h.core.published_counts().items()})
         return self._guard(go)
 
     def finish(self, t_ns: int) -> None:
@@ -887,7 +899,7 @@ class LocalHost(InProcessParticipant):
         if h.opt.stats:
             h._pub(Topic.STATS, h.name).put(encode(h.stats()))
 
-    def _guard(self, fn: Callable[[], StepDone]) -> StepDone:
+    def _guard(self, fn: Callable[[], LocalDone]) -> LocalDone:
         """Run ``fn``; a failure is also said on the bus, like a host process would."""
         try:
             return fn()
