@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -12,6 +13,7 @@ from protocol import Message
 from services.runtime.harness import Recorder, host_command, start_hosts
 from services.runtime.inprocess import run_inprocess
 from services.runtime.lockstep import ClockMaster, LockstepSummary, spec_of
+from services.runtime.service_host import HostOptions, local_hosts
 from services.runtime.zenoh_session import ZenohOptions, free_tcp_endpoint, open_session
 
 __all__ = ["LockstepRun", "inprocess_streams", "run_lockstep_rig", "toy_kwargs"]
@@ -47,26 +49,34 @@ def run_lockstep_rig(rig: str, robot_ms: int, sensor_ms: int, until_ns: int,
                      expect: dict[str, int] | None = None,
                      participants: Sequence[str] = ("plant", "ft_sensor", "robot_server",
                                                     "controller"),
-                     passive: bool = False) -> LockstepRun:
+                     passive: bool = False, hosted: Sequence[str] = ()) -> LockstepRun:
     """Start one host subprocess per toy core, run a master here, record everything.
 
     passive: the cores declare ``toycores.PASSIVE`` (the master learns it from the
     hosts in round 0: the specs given here leave it empty).
+    hosted: these cores run beside the master as ``LocalHost`` s, not as processes.
     """
     ep = free_tcp_endpoint()
     cores = [c for c in toy_set(robot_ms, sensor_ms) if c.name in participants]
+    remote = [c for c in cores if c.name not in hosted]
+    local_cores = [c for c in toy_set(robot_ms, sensor_ms, passive=passive)
+                   if c.name in participants and c.name in hosted]
     cmds = {c.name: host_command("toycores:make",
                                  {"service": c.name,
                                   **toy_kwargs(c.name, robot_ms, sensor_ms, passive)},
                                  rig, "lockstep",
                                  ZenohOptions(connect=(ep,), listen=(free_tcp_endpoint(),)))
-            for c in cores}
+            for c in remote}
     with open_session(ZenohOptions(listen=(ep,))) as s:
         rec = Recorder(s, rig)
+        local = local_hosts(local_cores, s,
+                            lambda c: HostOptions(rig=rig, wait_timeout_s=20.0))
         try:
-            with start_hosts(cmds, env=ENV) as procs:
-                summ = ClockMaster(s, rig, [spec_of(c) for c in cores], until_ns,
-                                   round_timeout_s=20.0).run()
+            with start_hosts(cmds, env=ENV) as procs, contextlib.ExitStack() as stack:
+                for lh in local:
+                    stack.enter_context(lh)
+                summ = ClockMaster(s, rig, [spec_of(c) for c in remote], until_ns,
+                                   round_timeout_s=20.0, local=local).run()
                 if expect is not None:
                     rec.wait_counts(expect, 20.0)
                 codes = {n: p.proc.wait(20) for n, p in procs.items()}

@@ -11,6 +11,7 @@ from toycores import MS, toy_set
 
 from services.runtime.harness import Recorder, host_command, start_hosts
 from services.runtime.lockstep import ClockMaster, LockstepError, spec_of
+from services.runtime.service_host import HostOptions, local_hosts
 from services.runtime.zenoh_session import (
     LivelinessWatcher,
     ZenohOptions,
@@ -42,6 +43,42 @@ def test_lockstep_identical_to_inprocess(robot_ms: int, sensor_ms: int, until_ms
         per_instant = run.summary.ticked / run.summary.instants
         assert per_instant < 3.0, per_instant  # ~4 without passive inputs
         assert run.stats["ft_sensor"]["rounds"] < run.stats["robot_server"]["rounds"]
+
+
+@pytest.mark.parametrize(("robot_ms", "sensor_ms", "until_ms", "hosted"),
+                         [(8, 50, 1000, ("plant", "ft_sensor", "robot_server")),
+                          (1, 4, 250, ("plant", "ft_sensor", "robot_server")),
+                          (8, 50, 600, ("plant",))])
+def test_hosted_lockstep_identical_to_inprocess(robot_ms: int, sensor_ms: int, until_ms: int,
+                                               hosted: tuple[str, ...]) -> None:
+    """Cores beside the master (no hop for their rounds) give the same run, with far
+    fewer ticks: only passes with a remote participant send one."""
+    rig = f"host{robot_ms}_{len(hosted)}_{os.getpid()}"
+    ref = inprocess_streams(rig, robot_ms, sensor_ms, until_ms * MS, passive=True)
+    run = run_lockstep_rig(rig, robot_ms, sensor_ms, until_ms * MS,
+                           expect={k: len(v) for k, v in ref.items()}, passive=True,
+                           hosted=hosted)
+    assert run.exit_codes == {n: 0 for n in run.exit_codes}
+    assert set(run.exit_codes) == {"plant", "ft_sensor", "robot_server",
+                                   "controller"} - set(hosted)
+    assert set(run.streams) == set(ref)
+    for k, msgs in ref.items():
+        assert run.streams[k] == msgs, k
+    assert run.summary.final_ns == until_ms * MS
+    # local hosts report statistics too
+    assert set(run.stats) == {"plant", "ft_sensor", "robot_server", "controller"}
+    if len(hosted) == 3:
+        # only instants where the controller has work cost a tick (+ round 0, stop)
+        assert run.summary.ticks_sent <= run.stats["controller"]["rounds"] + 2
+        assert run.summary.ticks_sent < run.summary.instants / 2
+
+
+def test_local_participants_must_precede_remote_ones() -> None:
+    cores = {c.name: c for c in toy_set()}
+    with open_session(ZenohOptions(listen=(free_tcp_endpoint(),))) as s:
+        local = local_hosts([cores["controller"]], s, lambda c: HostOptions(rig="order"))
+        with pytest.raises(ValueError, match="must all come before"):
+            ClockMaster(s, "order", [spec_of(cores["plant"])], 10 * MS, local=local)
 
 
 def _start_rig(rig: str, ep: str, extra: dict[str, list[str]] | None = None,
