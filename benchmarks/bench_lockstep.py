@@ -16,7 +16,9 @@ start-up excluded). With ``--baseline`` every case is also run with ``PYTHONPATH
 set to that checkout. Prints medians and each mode's rtf as a ratio of the
 in-process one; figures, not assertions.
 
-Columns: rtf = simulated s / wall s; inst/s and hops/s (``ClockTick`` messages
+Columns: rtf = simulated s / wall s; /ip = rtf / the in-process rtf; wait =
+share of the master's wall time spent waiting for remote participants (hosted
+mode); inst/s and hops/s (``ClockTick`` messages
 sent, one per pass with a remote participant) per wall second; act/i =
 participant activations per instant; then per host (plant, sensor, robot,
 controller) rounds and the p50 wait / busy per round in ms, from the hosts' final
@@ -80,7 +82,8 @@ def _worker(case: str, seconds: float, out: str, mode: str = "hosted") -> dict[s
         wall = captured["wall"]
         return {"rtf": seconds / wall, "inst_s": summ.instants / wall, "ticks_s": 0.0,
                 "act_inst": summ.activations / max(1, summ.instants),
-                "inst_per_sim_s": summ.instants / seconds, "wall_s": wall, "hosts": {}}
+                "inst_per_sim_s": summ.instants / seconds, "wall_s": wall, "remote_wait": 0.0,
+                "hosts": {}}
     orig = ls.ClockMaster.run
 
     def run(self: Any) -> Any:
@@ -106,6 +109,7 @@ def _worker(case: str, seconds: float, out: str, mode: str = "hosted") -> dict[s
         "act_inst": summ.ticked / max(1, summ.instants),
         "inst_per_sim_s": summ.instants / seconds,
         "wall_s": wall,
+        "remote_wait": summ.remote_wait_s / wall,
         "hosts": {h: {"rounds": v.get("rounds", 0.0),
                       "wait_ms": v.get("wait_p50_ns", 0.0) / 1e6,
                       "busy_ms": v.get("busy_p50_ns", 0.0) / 1e6}
@@ -130,7 +134,8 @@ def _run(case: str, seconds: float, tree: str | None, mode: str) -> dict[str, An
 
 def _median(runs: list[dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {k: statistics.median(r[k] for r in runs)
-                           for k in ("rtf", "inst_s", "ticks_s", "act_inst", "inst_per_sim_s")}
+                           for k in ("rtf", "inst_s", "ticks_s", "act_inst", "inst_per_sim_s",
+                                     "remote_wait")}
     out["hosts"] = {h: {f: statistics.median(r["hosts"].get(h, {}).get(f, 0.0) for r in runs)
                         for f in ("rounds", "wait_ms", "busy_ms")} for h in HOSTS}
     return out
@@ -141,7 +146,8 @@ def _row(label: str, m: dict[str, Any]) -> str:
     hosts = "  ".join(
         f"{hs[h]['rounds']:6.0f} {hs[h]['wait_ms']:5.2f}/{hs[h]['busy_ms']:5.2f}" for h in HOSTS)
     return (f"{label:38s} {m['rtf']:6.2f} {m['inst_s']:7.0f} {m['ticks_s']:7.0f} "
-            f"{m['act_inst']:5.2f} {m['inst_per_sim_s']:6.0f} {m.get('ratio', 1.0):5.2f}  {hosts}")
+            f"{m['act_inst']:5.2f} {m['inst_per_sim_s']:6.0f} {m.get('ratio', 1.0):5.2f} "
+            f"{m['remote_wait']:5.2f}  {hosts}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -168,8 +174,9 @@ def main(argv: list[str] | None = None) -> int:
         trees.insert(0, ("baseline", os.path.abspath(a.baseline)))
     print(f"load average {os.getloadavg()[0]:.2f}, nproc {os.cpu_count()}")
     print(f"{'case':38s} {'rtf':>6s} {'inst/s':>7s} {'hops/s':>7s} {'act/i':>5s} "
-          f"{'i/simS':>6s} {'/ip':>5s}  " + "  ".join(f"{h[:12]:>18s}" for h in HOSTS))
-    print(f"{'':38s} {'':6s} {'':7s} {'':7s} {'':5s} {'':6s} {'':5s}  "
+          f"{'i/simS':>6s} {'/ip':>5s} {'wait':>5s}  "
+          + "  ".join(f"{h[:12]:>18s}" for h in HOSTS))
+    print(f"{'':38s} {'':6s} {'':7s} {'':7s} {'':5s} {'':6s} {'':5s} {'':5s}  "
           + "  ".join(f"{'rounds wait/busy':>18s}" for _ in HOSTS))
     for case in a.only.split(","):
         runs: dict[tuple[str, str], list[dict[str, Any]]] = {

@@ -160,6 +160,8 @@ class LockstepSummary:
     passes: int = 0
     ticked: int = 0
     ticks_sent: int = 0
+    #: with local participants: wall time the master spent waiting for remote ones
+    remote_wait_s: float = 0.0
     wall_s: float = 0.0
     published: dict[str, int] = field(default_factory=dict)
 
@@ -217,6 +219,7 @@ class ClockMaster:
         self._await_timeout = 0.0
         self._seq_tick = 0
         self._seq_event = 0
+        self._remote_wait_s = 0.0
         consumed: set[Topic] = set()
         for p in self.parts:
             consumed.update(p.inputs)
@@ -339,6 +342,7 @@ class ClockMaster:
                 raise
             except Exception as exc:  # a local core failed, or the plan itself
                 raise LockstepError(f"{type(exc).__name__}: {exc}") from exc
+            t_wait = time.perf_counter()
             deadline = time.monotonic() + timeout_s
             with self._cond:
                 while not all((n, r) in self._dones for n in names):
@@ -353,6 +357,7 @@ class ClockMaster:
                                             f"{missing} within {timeout_s:.1f} s{extra}")
                     self._cond.wait(left)
                 value = {n: self._dones.pop((n, r)) for n in names}
+            self._remote_wait_s += time.perf_counter() - t_wait
 
     def _drive(self, value: dict[str, StepDone] | None) -> None:
         """(Lock held.) Resume the plan with ``value`` until it waits for missing dones."""
@@ -561,6 +566,7 @@ class ClockMaster:
         for lp in local.values():
             lp.finish(T)
         summary.wall_s = time.perf_counter() - t0_wall
+        summary.remote_wait_s = self._remote_wait_s
         summary.published = {k: v + 1 for k, v in counts.items()}
         return summary
 
