@@ -19,12 +19,20 @@ a Group 3-like Xmate7Pro one (1 ms control, 4 ms sensor), and the default with
 ``plant=spring1d`` (the paper's 1-D model).
 
     .venv/bin/python benchmarks/bench_speed.py [--quick] [--reps N] [--duration S]
+
+``--baseline DIR`` compares against another checkout (e.g. ``git archive HEAD | tar
+-x -C /tmp/base``): one worker subprocess per tree, each importing its tree's code;
+every case runs on both trees back to back (which goes first alternates), and the
+table gains the baseline's medians and the ratio after / before.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -114,6 +122,65 @@ def _run_scenario(s: Scenario, tmp: Path) -> float:
     return s.duration_s / (time.perf_counter() - t0)
 
 
+def _cases(scen: dict[str, Scenario], steps: int,
+           run_scenario: bool) -> dict[str, Callable[[Path], float]]:
+    cases: dict[str, Callable[[Path], float]] = {}
+    for name, s in scen.items():
+        cases[f"{name:9s} plant alone"] = partial(_plant_alone_case, s, steps)
+        cases[f"{name:9s} inprocess, no recorder"] = partial(_inprocess, s, False)
+        cases[f"{name:9s} inprocess, recorder"] = partial(_inprocess, s, True)
+    if run_scenario:
+        cases["ur5       run_scenario (all outputs)"] = partial(_run_scenario, scen["ur5"])
+    return cases
+
+
+def _one_rep(cases: dict[str, Callable[[Path], float]]) -> dict[str, float]:
+    with tempfile.TemporaryDirectory() as d:
+        return {label: fn(Path(d)) for label, fn in cases.items()}
+
+
+class _Worker:
+    """A subprocess importing ``tree``'s code that runs one case per request (stdin
+    line: the case label; stdout line: ``RTF <rtf>``), so two trees can alternate case by
+    case while each keeps its imports and warm caches."""
+
+    def __init__(self, tree: Path, args: argparse.Namespace) -> None:
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--worker",
+               "--duration", str(args.duration), "--steps", str(args.steps)]
+        if args.no_run_scenario:
+            cmd.append("--no-run-scenario")
+        env = {**os.environ, "PYTHONPATH": str(tree)}
+        self.tree = tree
+        self.proc = subprocess.Popen(cmd, cwd=tree, env=env, stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, text=True)
+
+    def run(self, label: str) -> float:
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self.proc.stdin.write(label + "\n")
+        self.proc.stdin.flush()
+        while True:  # skip what the libraries print (pybullet writes to stdout)
+            line = self.proc.stdout.readline()
+            if not line:
+                raise RuntimeError(f"benchmark worker on {self.tree} died "
+                                   f"(exit code {self.proc.wait()})")
+            if line.startswith("RTF "):
+                return float(line[4:])
+
+    def close(self) -> None:
+        if self.proc.stdin is not None:
+            self.proc.stdin.close()
+        self.proc.wait(timeout=60)
+
+
+def _serve(cases: dict[str, Callable[[Path], float]]) -> None:
+    import services
+
+    print(f"tree {Path(services.__file__).resolve().parent.parent}", file=sys.stderr)
+    with tempfile.TemporaryDirectory() as d:
+        for line in sys.stdin:
+            print(f"RTF {cases[line.strip()](Path(d))!r}", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--quick", action="store_true",
@@ -123,38 +190,67 @@ def main() -> None:
                     help="simulated seconds per in-process run (default 10, quick 2)")
     ap.add_argument("--no-run-scenario", action="store_true",
                     help="skip the complete run_scenario case")
+    ap.add_argument("--baseline", type=Path, default=None, metavar="DIR",
+                    help="another checkout to compare with, run alternately in subprocesses")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--steps", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     reps = args.reps if args.reps is not None else (2 if args.quick else 5)
-    duration = args.duration if args.duration is not None else (2.0 if args.quick else 10.0)
-    steps = 1000 if args.quick else 5000
+    args.duration = args.duration if args.duration is not None else (2.0 if args.quick else 10.0)
+    args.steps = args.steps if args.steps is not None else (1000 if args.quick else 5000)
+    duration, steps = args.duration, args.steps
     scen = _scenarios(duration)
+    cases = _cases(scen, steps, not args.no_run_scenario)
+    if args.worker:
+        _serve(cases)
+        return
 
-    cases: dict[str, Callable[[Path], float]] = {}
-    for name, s in scen.items():
-        cases[f"{name:9s} plant alone"] = partial(_plant_alone_case, s, steps)
-        cases[f"{name:9s} inprocess, no recorder"] = partial(_inprocess, s, False)
-        cases[f"{name:9s} inprocess, recorder"] = partial(_inprocess, s, True)
-    if not args.no_run_scenario:
-        cases["ur5       run_scenario (all outputs)"] = partial(_run_scenario, scen["ur5"])
-
+    here = Path(__file__).resolve().parent.parent
     results: dict[str, list[float]] = {k: [] for k in cases}
-    with tempfile.TemporaryDirectory() as d:
+    base: dict[str, list[float]] = {k: [] for k in cases}
+    workers: list[tuple[_Worker, dict[str, list[float]]]] = []
+    if args.baseline is not None:
+        workers = [(_Worker(here, args), results), (_Worker(args.baseline.resolve(), args), base)]
+    try:
         for rep in range(reps):
-            for label, fn in cases.items():
-                results[label].append(fn(Path(d)))
+            if not workers:
+                for label, rtf in _one_rep(cases).items():
+                    results[label].append(rtf)
+            else:
+                # Case by case, the two trees back to back, alternating which goes first.
+                for c, label in enumerate(cases):
+                    pair = workers if (rep + c) % 2 == 0 else workers[::-1]
+                    for worker, into in pair:
+                        into[label].append(worker.run(label))
             print(f"repetition {rep + 1}/{reps} done", flush=True)
+    finally:
+        for worker, _ in workers:
+            worker.close()
 
     med = {k: statistics.median(v) for k, v in results.items()}
     print(f"\nmedian real-time factor (simulated s / wall s), {reps} repetitions, "
           f"in-process runs of {duration:g} s, plant alone {steps} steps")
-    for label, v in results.items():
-        print(f"  {label:40s} rtf {med[label]:6.2f}   (min {min(v):.2f}, max {max(v):.2f})")
+    if args.baseline is not None:
+        print(f"  this tree: {here}   baseline: {args.baseline.resolve()}")
+        bmed = {k: statistics.median(v) for k, v in base.items()}
+        for label, v in results.items():
+            print(f"  {label:40s} rtf {med[label]:6.2f}   baseline {bmed[label]:6.2f}   "
+                  f"after/before {med[label] / bmed[label]:5.2f}   "
+                  f"(min {min(v):.2f}, max {max(v):.2f})")
+    else:
+        for label, v in results.items():
+            print(f"  {label:40s} rtf {med[label]:6.2f}   (min {min(v):.2f}, max {max(v):.2f})")
     print("\nratio inprocess rtf / plant-alone rtf (target >= 0.8 without the recorder)")
     for name in scen:
         ceiling = med[f"{name:9s} plant alone"]
         no_rec = med[f"{name:9s} inprocess, no recorder"] / ceiling
         rec = med[f"{name:9s} inprocess, recorder"] / ceiling
-        print(f"  {name:9s} no recorder {no_rec:5.2f}   recorder {rec:5.2f}")
+        line = f"  {name:9s} no recorder {no_rec:5.2f}   recorder {rec:5.2f}"
+        if args.baseline is not None:
+            b_ceiling = bmed[f"{name:9s} plant alone"]
+            line += (f"   (baseline {bmed[f'{name:9s} inprocess, no recorder'] / b_ceiling:5.2f}"
+                     f" / {bmed[f'{name:9s} inprocess, recorder'] / b_ceiling:5.2f})")
+        print(line)
 
 
 if __name__ == "__main__":

@@ -137,7 +137,7 @@ class FtSensorCore(ServiceCore):
         self._captured: deque[tuple[int, np.ndarray | None]] = deque()
         self._pending_drift_steps = 0
         self._last_sim_ns: int | None = None
-        self._last_input: np.ndarray | None = None
+        self._last_input: list[float] | None = None
         self.counters: dict[str, int] = {
             "truth_received": 0,
             "truth_out_of_order": 0,
@@ -166,21 +166,30 @@ class FtSensorCore(ServiceCore):
             w[3:] += np.cross(self._com, force)
         return w
 
-    def _filter_truth(self, sim_ns: int, w: np.ndarray) -> None:
+    def _measured_floats(self, truth: GroundTruth,
+                         wrench: Sequence[float] | None = None) -> list[float]:
+        """:meth:`measured_input` as a list of floats (what the filter works on)."""
+        if self._tool_gravity:
+            values: list[float] = self.measured_input(truth, wrench).tolist()
+            return values
+        # float() of each element: what the float64 array and its tolist() gave.
+        return list(map(float, truth.wrench_sensor if wrench is None else wrench))
+
+    def _filter_truth(self, sim_ns: int, w: list[float]) -> None:
         if self._last_sim_ns is None or self._last_input is None:
-            self._filter.reset(w)
+            self._filter.reset(np.array(w))
         else:
             steps = max(1, round((sim_ns - self._last_sim_ns) / self.physics_step_ns))
             if steps > MAX_GAP_STEPS:
                 self.counters["truth_gaps"] += 1
-                self._filter.reset(w)
+                self._filter.reset(np.array(w))
             else:
                 if steps > 1:
                     self.counters["truth_gaps"] += 1
                     # The missing steps hold the previous input (zero-order hold).
                     for _ in range(steps - 1):
-                        self._filter.step(self._last_input)
-                self._filter.step(w)
+                        self._filter.step_floats(self._last_input)
+                self._filter.step_floats(w)
         self._last_sim_ns = sim_ns
         self._last_input = w
 
@@ -274,12 +283,13 @@ class FtSensorCore(ServiceCore):
             t_i = message.sim_ns - (n - i) * self.physics_step_ns
             if self._last_sim_ns is not None and t_i <= self._last_sim_ns:
                 continue
-            self._capture_until(t_i - 1)
-            self._filter_truth(t_i, self.measured_input(message, trace[6 * i: 6 * i + 6]))
+            if t_i > self._grid_ns:  # else _capture_until(t_i - 1) has nothing to do
+                self._capture_until(t_i - 1)
+            self._filter_truth(t_i, self._measured_floats(message, trace[6 * i: 6 * i + 6]))
         # Grid instants before this truth see the state as it was: capture them first,
         # so the result does not depend on how a runtime interleaves truths and timers.
         self._capture_until(message.sim_ns - 1)
-        self._filter_truth(message.sim_ns, self.measured_input(message))
+        self._filter_truth(message.sim_ns, self._measured_floats(message))
         return []
 
     def on_timer(self, now_ns: int) -> list[Outbound]:

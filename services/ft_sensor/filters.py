@@ -92,15 +92,22 @@ class ButterworthLowpass:
 
     def step(self, x: np.ndarray) -> np.ndarray:
         """Feed one sample per channel; returns the filtered output."""
-        y = self._as_list(x)
+        self.step_floats(self._as_list(x))
+        return np.array(self._y)
+
+    def step_floats(self, y: list[float]) -> None:
+        """:meth:`step` for one sample given as ``channels`` Python floats; no return
+        value (read :attr:`output`). Same operations, same order: same results."""
+        if len(y) != self.channels:
+            raise ValueError(f"x: {len(y)} values, expected {self.channels}")
+        s1s, s2s = self._s1, self._s2
         for i, (b0, b1, b2, a1, a2) in enumerate(self.sections):
-            s1, s2 = self._s1[i], self._s2[i]
+            s1, s2 = s1s[i], s2s[i]
             out = [b0 * u + a for u, a in zip(y, s1, strict=True)]
-            self._s1[i] = [b1 * u - a1 * v + b for u, v, b in zip(y, out, s2, strict=True)]
-            self._s2[i] = [b2 * u - a2 * v for u, v in zip(y, out, strict=True)]
+            s1s[i] = [b1 * u - a1 * v + b for u, v, b in zip(y, out, s2, strict=True)]
+            s2s[i] = [b2 * u - a2 * v for u, v in zip(y, out, strict=True)]
             y = out
         self._y = y
-        return np.array(y)
 
     @property
     def output(self) -> np.ndarray:

@@ -28,7 +28,7 @@ from protocol import (
 from services.core import Outbound, ServiceCore
 from services.links import Link
 from services.robot_server.config import RobotServerConfig
-from services.robot_server.kinematics import Kinematics, dls_inverse, scale_to_joint_limits
+from services.robot_server.kinematics import DampedInverse, Kinematics, scale_to_joint_limits
 from services.robot_server.server import (
     VelocityShaper,
     clamp_twist,
@@ -43,6 +43,29 @@ _NS_PER_S = 1e9
 
 def _is_int(x: object) -> bool:
     return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _restamped(state: RobotState, seq: int, stamp_ns: int) -> RobotState:
+    """``dataclasses.replace(state, seq=seq, stamp_ns=stamp_ns)`` without its cost.
+
+    RobotState's ``__init__`` only stores its fields (frozen, no ``__post_init__``),
+    so a copy of the instance dict with the two fields changed is the same object
+    ``replace`` builds (same fields, same order); 1 kHz on the Xmate7Pro.
+    """
+    new: RobotState = object.__new__(RobotState)
+    d = new.__dict__
+    d.update(state.__dict__)
+    d["seq"] = seq
+    d["stamp_ns"] = stamp_ns
+    return new
+
+
+def _robot_state(**values: object) -> RobotState:
+    """``RobotState(**values)`` given every field, in field order (see _restamped;
+    a test checks both against the dataclass)."""
+    new: RobotState = object.__new__(RobotState)
+    new.__dict__.update(values)
+    return new
 
 
 def _floats(a: np.ndarray) -> tuple[float, ...]:
@@ -113,6 +136,8 @@ class RobotServerCore(ServiceCore):
         self._hi_list: list[float] = self._hi.tolist()
 
         self.shaper = VelocityShaper(config.T_R_s)
+        #: dls_inverse with config.ik, bit-identical, skipping provably unneeded work.
+        self._dls = DampedInverse(config.ik)
         self.mode = "running"
         #: The twist the server tracks toward (after clamping): zero when stopped.
         self.target_twist = np.zeros(6)
@@ -194,10 +219,8 @@ class RobotServerCore(ServiceCore):
             # The next grid point strictly after now, even if a tick was late.
             self._next_tick_ns = (now_ns // self.period_ns + 1) * self.period_ns
         for state in self.state_link.pop_due(now_ns):
-            # What dataclasses.replace builds, without its per-call field introspection
-            # (1 kHz on the Xmate7Pro): the same fields through the same __init__.
-            out.append(Outbound(Topic.ROBOT_STATE, RobotState(**{
-                **state.__dict__, "seq": self.next_seq(Topic.ROBOT_STATE), "stamp_ns": now_ns})))
+            out.append(Outbound(Topic.ROBOT_STATE, _restamped(
+                state, self.next_seq(Topic.ROBOT_STATE), now_ns)))
         return out
 
     # -- inputs --------------------------------------------------------------------
@@ -378,7 +401,7 @@ class RobotServerCore(ServiceCore):
             qdot = np.zeros(self.kin.n_joints)
         else:
             q = np.array(truth.q_rad, dtype=float)
-            _, quat, jac = self.kin.fk_jacobian(q)
+            quat, jac = self.kin.orientation_jacobian(q)
             ik_twist = twist
             if self.mode == "running" and self.config.orientation_hold_gain_per_s > 0.0:
                 if self._q_ref is None:
@@ -391,14 +414,14 @@ class RobotServerCore(ServiceCore):
                 self._q_ref = quat_integrate(self._q_ref, twist[3:], self._dt_s)
             else:
                 self._q_ref = None
-            qdot, scale = scale_to_joint_limits(dls_inverse(jac, ik_twist, self.config.ik),
+            qdot, scale = scale_to_joint_limits(self._dls(jac, ik_twist),
                                                 self.kin.velocity_limits)
             self.joint_limited_ticks += int(scale < 1.0)
         out.append(Outbound(Topic.JOINT_TARGETS, JointTargets(
             seq=self.next_seq(Topic.JOINT_TARGETS), stamp_ns=now_ns, source=self.name,
             apply_ns=now_ns, qdot_rad_s=_floats(qdot))))
         if truth is not None:
-            self.state_link.send(RobotState(
+            self.state_link.send(_robot_state(
                 seq=-1, stamp_ns=now_ns, source=self.name,
                 measured_ns=truth.sim_ns, mode=self.mode,
                 q_rad=truth.q_rad, qdot_rad_s=truth.qdot_rad_s,

@@ -22,7 +22,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,6 +31,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CartesianPointKinematics",
+    "DampedInverse",
     "IkConfig",
     "Kinematics",
     "PinocchioKinematics",
@@ -98,6 +99,101 @@ def _solve_spd(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return np.linalg.pinv(a) @ b
 
 
+_SOLVE1: Any = None
+try:  # the gufunc np.linalg.solve calls for a 1-D right-hand side, without its wrapper
+    from numpy.linalg import _umath_linalg as _ul
+
+    _SOLVE1 = _ul.solve1
+except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
+    pass
+
+#: Relative slack (of ||G||_F) covering the rounding of two ``eigvalsh`` calls and of
+#: the Frobenius norm in :class:`DampedInverse`'s bound: a backward-stable symmetric
+#: eigensolver is off by a small multiple of eps ||G|| (~1e-16 ||G||); this is 1e6 times that.
+_EIG_SLACK = 1e-10
+
+
+class DampedInverse:
+    """:func:`dls_inverse` for one :class:`IkConfig`, called once per control tick.
+
+    Bit-identical to ``dls_inverse(jacobian, twist, ik)``; two shortcuts keep the
+    result but skip work:
+
+    * ``eigvalsh`` only decides whether ``sigma_min < sigma_threshold`` (then its
+      value sets the damping). Weyl's inequality bounds how far the smallest
+      eigenvalue of the Gram matrix can have moved since the last one computed:
+      ``|lambda_min(G) - lambda_min(G0)| <= ||G - G0||_2 <= ||G - G0||_F``. While
+      ``lambda(G0) - 1.5 ||G - G0||_F - slack > sigma_threshold ** 2`` (1.5 > sqrt(2):
+      eigvalsh reads one triangle; slack: ``_EIG_SLACK``), eigvalsh of G
+      would certainly return more than the threshold, so the damping is 0 as in
+      :func:`dls_inverse` and eigvalsh is not called; otherwise it is (and G
+      becomes the new G0).
+    * the solve calls the gufunc that ``np.linalg.solve`` calls, with the same
+      arguments, when the matrix is positive definite (damped, or above the
+      threshold); the singular case (``max_damping == 0`` at a singularity) takes
+      :func:`dls_inverse`'s own path.
+    """
+
+    def __init__(self, ik: IkConfig) -> None:
+        self.ik = ik
+        self._thr2 = ik.sigma_threshold * ik.sigma_threshold
+        self._ref: np.ndarray | None = None
+        self._ref_eig = 0.0
+        #: How often eigvalsh ran (the rest were decided by the bound).
+        self.eig_calls = 0
+
+    def _eig_min(self, gram: np.ndarray) -> float | None:
+        """lambda_min of ``gram`` as eigvalsh gives it, or None if surely above the threshold."""
+        ref = self._ref
+        if ref is not None and ref.shape == gram.shape:
+            d = (gram - ref).ravel()
+            bound = self._ref_eig - 1.5 * math.sqrt(d.dot(d))
+            flat = gram.ravel()
+            if bound - _EIG_SLACK * math.sqrt(flat.dot(flat)) > self._thr2:
+                return None
+        eig_min = float(np.linalg.eigvalsh(gram)[0])
+        self.eig_calls += 1
+        self._ref = gram
+        self._ref_eig = eig_min
+        return eig_min
+
+    def __call__(self, jacobian: np.ndarray, twist: np.ndarray) -> np.ndarray:
+        m, n = jacobian.shape
+        if m != 6 or twist.shape != (6,):
+            raise ValueError("jacobian must be (6, n) and twist (6,)")
+        ik = self.ik
+        wide = n >= m
+        gram = jacobian @ jacobian.T if wide else jacobian.T @ jacobian
+        eig_min = self._eig_min(gram)
+        if eig_min is None:
+            damping2 = 0.0
+        else:
+            sigma_min = math.sqrt(max(eig_min, 0.0))
+            if sigma_min < ik.sigma_threshold:
+                ratio = sigma_min / ik.sigma_threshold
+                damping2 = ik.max_damping**2 * (1.0 - ratio * ratio)
+            else:
+                damping2 = 0.0
+            if damping2 <= 0.0 and sigma_min < ik.sigma_threshold:
+                # Undamped at a (near-)singularity: dls_inverse's guarded solve.
+                if wide:
+                    return jacobian.T @ _solve_spd(gram, twist)
+                return _solve_spd(gram, jacobian.T @ twist)
+        if damping2 > 0.0:
+            gram = gram + damping2 * np.eye(gram.shape[0])
+        solve = _SOLVE1 if _SOLVE1 is not None and gram.dtype == np.float64 \
+            and twist.dtype == np.float64 else None
+        if wide:
+            rhs = twist
+        else:
+            rhs = jacobian.T @ twist
+        if solve is None:
+            x = _solve_spd(gram, rhs)
+        else:
+            x = solve(gram, rhs, signature="dd->d")
+        return jacobian.T @ x if wide else x
+
+
 def scale_to_joint_limits(qdot: np.ndarray, limits: np.ndarray) -> tuple[np.ndarray, float]:
     """Scale ``qdot`` uniformly so that every |qdot_i| <= limits_i.
 
@@ -136,6 +232,11 @@ class Kinematics(ABC):
         """(position, orientation_xyzw, jacobian) in one pass where the backend allows."""
         pos, quat = self.fk(q)
         return pos, quat, self.jacobian(q)
+
+    def orientation_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(orientation_xyzw, jacobian): :meth:`fk_jacobian` without the position."""
+        _, quat, jac = self.fk_jacobian(q)
+        return quat, jac
 
     def joint_velocity(self, q: np.ndarray, twist: np.ndarray,
                        ik: IkConfig) -> tuple[np.ndarray, float]:
@@ -247,3 +348,8 @@ class PinocchioKinematics(Kinematics):
         jac = self.jacobian(q)
         pos, quat = self._pose()
         return pos, quat, jac
+
+    def orientation_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        jac = self.jacobian(q)
+        rotation = self._data.oMf[self._fid].rotation
+        return np.array(self._pin.Quaternion(rotation).coeffs(), dtype=float), jac

@@ -60,6 +60,9 @@ def clamp_twist(twist: np.ndarray, max_lin: float, max_ang: float) -> tuple[np.n
     """Scale the linear and angular parts of ``twist`` down to their norm limits."""
     lin, c1 = _limit_norm(twist[:3], max_lin)
     ang, c2 = _limit_norm(twist[3:], max_ang)
+    if not (c1 or c2) and type(twist) is np.ndarray and twist.shape == (6,):
+        # Nothing scaled: the concatenation of the two halves is a copy of twist.
+        return twist.copy(), False
     return np.concatenate([lin, ang]), c1 or c2
 
 
@@ -113,28 +116,35 @@ class VelocityShaper:
         return not (self.tracked.any() or self.lag_state.any() or self.output.any())
 
 
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _quat_mul_floats(a: list[float], b: list[float]) -> list[float]:
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    return np.array([
+    return [
         aw * bx + ax * bw + ay * bz - az * by,
         aw * by - ax * bz + ay * bw + az * bx,
         aw * bz + ax * by - ay * bx + az * bw,
         aw * bw - ax * bx - ay * by - az * bz,
-    ])
+    ]
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # On Python floats (float64 ndarray.tolist()): the same IEEE operations as on
+    # numpy float64 scalars, in the same order, without their per-operation cost.
+    return np.array(_quat_mul_floats(np.asarray(a, dtype=float).tolist(),
+                                     np.asarray(b, dtype=float).tolist()))
 
 
 def rotation_error(reference_xyzw: np.ndarray, current_xyzw: np.ndarray) -> np.ndarray:
     """Rotation vector (rad, base frame) taking ``current`` to ``reference``: log(R_ref R^T)."""
-    cur = np.asarray(current_xyzw, dtype=float)
-    inv = np.array([-cur[0], -cur[1], -cur[2], cur[3]])
-    q = _quat_mul(np.asarray(reference_xyzw, dtype=float), inv)
+    cx, cy, cz, cw = np.asarray(current_xyzw, dtype=float).tolist()
+    q = _quat_mul_floats(np.asarray(reference_xyzw, dtype=float).tolist(), [-cx, -cy, -cz, cw])
     if q[3] < 0.0:
-        q = -q  # the short way round
-    s = _norm(q[:3])
+        q = [-v for v in q]  # the short way round
+    v = np.array(q[:3])
+    s = _norm(v)
     if s < 1e-12:
-        return 2.0 * q[:3]
-    return (2.0 * math.atan2(s, q[3]) / s) * q[:3]
+        return 2.0 * v
+    return (2.0 * math.atan2(s, q[3]) / s) * v
 
 
 def quat_integrate(q_xyzw: np.ndarray, omega: np.ndarray, dt_s: float) -> np.ndarray:

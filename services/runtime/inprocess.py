@@ -28,6 +28,7 @@ them to its next activation) never change the order it handles messages in.
 from __future__ import annotations
 
 import heapq
+import operator
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -123,7 +124,8 @@ def run_inprocess(
     pending: list[list[tuple[int, int, int, Topic, Message]]] = [[] for _ in range(n)]
     wake: list[int | None] = [None] * n
     heap: list[tuple[int, int]] = []
-    keys: dict[tuple[Topic, str], str] = {}
+    #: (publisher, topic, suffix) -> (full key, indices of the cores it is delivered to).
+    routes: dict[tuple[int, Topic, str], tuple[str, tuple[int, ...]]] = {}
     published: dict[str, int] = {}
     summary = InprocessSummary(final_ns=start_ns)
 
@@ -135,31 +137,45 @@ def run_inprocess(
                     f"{ordered[i].name} published {ob.topic.value} stamped {msg.stamp_ns} "
                     f"at {now}: stamp_ns must be the publish instant"
                 )
-            k = keys.get((ob.topic, ob.suffix))
-            if k is None:
+            route = routes.get((i, ob.topic, ob.suffix))
+            if route is None:
                 k = key(rig, ob.topic, ob.suffix) if ob.suffix else key(rig, ob.topic)
-                keys[(ob.topic, ob.suffix)] = k
+                # Suffixed keys are never a core input; a core never gets its own message.
+                targets = () if ob.suffix else tuple(
+                    j for j in consumers.get(ob.topic, ()) if j != i)
+                route = routes[(i, ob.topic, ob.suffix)] = (k, targets)
+            k, targets = route
             published[k] = published.get(k, 0) + 1
             if sink is not None:
                 # A sink that records the message itself (``needs_bytes = False``,
                 # the recorder) is spared an encode per message.
                 sink(k, msg, encode(msg) if sink_bytes else b"")
-            if ob.suffix:
-                continue  # suffixed keys are never a core input
-            for j in consumers.get(ob.topic, ()):
-                if j != i:
-                    pending[j].append((msg.stamp_ns, i, msg.seq, ob.topic, msg))
+            if targets:
+                d = (msg.stamp_ns, i, msg.seq, ob.topic, msg)
+                for j in targets:
+                    pending[j].append(d)
 
-    def check_lazy_outputs(i: int, outs: list[Outbound], why: str) -> None:
+    def why_deferred(i: int, topic: Topic) -> str:
+        """Why lockstep defers core ``i``'s handling of a ``topic`` message (for errors)."""
+        if lazy[i]:
+            return f"being lazy and handling {topic.value}"
+        if topic in passive[i]:
+            return f"handling its passive input {topic.value}"
+        return f"handling {topic.value} from a lazy core"
+
+    def check_lazy_outputs(i: int, outs: list[Outbound], topic: Topic) -> None:
         for ob in outs:
             if not ob.suffix and ob.topic in consumed:
                 raise LockstepContractError(
                     f"{ordered[i].name} published {ob.topic.value} (consumed by another core) "
-                    f"while {why}; lockstep defers that handling and cannot reproduce it"
+                    f"while {why_deferred(i, topic)}; lockstep defers that handling and cannot "
+                    "reproduce it"
                 )
 
     def set_wake(i: int, now: int) -> None:
-        w = ordered[i].next_wakeup_ns()
+        set_wake_to(i, ordered[i].next_wakeup_ns(), now)
+
+    def set_wake_to(i: int, w: int | None, now: int) -> None:
         if w is not None:
             if w < now:
                 raise RuntimeContractError(
@@ -171,13 +187,17 @@ def run_inprocess(
 
     def check_deferred_order(i: int, p: list[tuple[int, int, int, Topic, Message]],
                              now: int) -> None:
-        p.sort(key=_delivery_key)
-        keys = [(d[0], d[1], d[2]) for d in p]
+        # ``p`` is sorted (the caller sorts it): its keys are in order already, so
+        # the merged list is sorted iff the deferred keys are and the last of them
+        # does not sort after the first of this batch.
         if wake[i] != now and all(d[3] in passive[i] for d in p):
-            deferred[i].extend(keys)  # lockstep: handled at the next other activation
+            deferred[i].extend(_delivery_key(d) for d in p)  # lockstep: at the next activation
             return
-        merged = deferred[i] + keys
+        earlier = deferred[i]
+        if not earlier:
+            return
         deferred[i] = []
+        merged = earlier + [_delivery_key(d) for d in p]
         if merged != sorted(merged):
             raise LockstepContractError(
                 f"{ordered[i].name} at t={now} ns: passive deliveries handled in an earlier "
@@ -194,12 +214,7 @@ def run_inprocess(
     while True:
         passes = 0
         while True:
-            work = False
-            for i in range(n):
-                if pending[i] or wake[i] == T:
-                    work = True
-                    break
-            if not work:
+            if not any(pending) and T not in wake:
                 break
             passes += 1
             if passes > max_passes:
@@ -214,38 +229,41 @@ def run_inprocess(
                     continue
                 core = ordered[i]
                 summary.activations += 1
-                if p and check_contract and not lazy[i]:
-                    check_deferred_order(i, p, T)
                 if p:
                     pending[i] = []
                     if len(p) > 1:
                         p.sort(key=_delivery_key)
+                    if check_contract and not lazy[i]:
+                        check_deferred_order(i, p, T)
                     summary.deliveries += len(p)
+                    # The wake-up the contract check read after the last delivery, if
+                    # it did: nothing runs between it and set_wake (the sink only records).
+                    w_after: int | None = None
+                    checked_last = False
+                    passive_i = passive[i]
+                    lazy_i = lazy[i]
                     # src is the local index: ``ordered`` follows SERVICE_ORDER.
                     for _stamp, src, _seq, topic, msg in p:
                         before = wake[i]
                         outs = core.on_message(topic, msg, T)
-                        if check_contract and (lazy[i] or lazy[src] or topic in passive[i]):
-                            why = (
-                                f"being lazy and handling {topic.value}" if lazy[i]
-                                else f"handling its passive input {topic.value}"
-                                if topic in passive[i]
-                                else f"handling {topic.value} from a lazy core"
-                            )
+                        checked_last = False
+                        if check_contract and (lazy_i or lazy[src] or topic in passive_i):
                             if outs:
-                                check_lazy_outputs(i, outs, why)
-                            w = core.next_wakeup_ns()
-                            if (
-                                not lazy[i]
-                                and w is not None
-                                and (before is None or w < before)
-                            ):
-                                raise LockstepContractError(
-                                    f"{core.name} moved its wake-up earlier (to {w} ns) while {why}"
-                                )
+                                check_lazy_outputs(i, outs, topic)
+                            if not lazy_i:
+                                w_after = core.next_wakeup_ns()
+                                checked_last = True
+                                if w_after is not None and (before is None or w_after < before):
+                                    raise LockstepContractError(
+                                        f"{core.name} moved its wake-up earlier (to {w_after} ns)"
+                                        f" while {why_deferred(i, topic)}"
+                                    )
                         if outs:
                             publish(i, outs, T)
-                    set_wake(i, T)
+                    if checked_last:
+                        set_wake_to(i, w_after, T)
+                    else:
+                        set_wake(i, T)
                 if wake[i] == T:
                     summary.timers += 1
                     outs = core.on_timer(T)
@@ -265,5 +283,6 @@ def run_inprocess(
     return summary
 
 
-def _delivery_key(d: tuple[int, int, int, Topic, Message]) -> tuple[int, int, int]:
-    return (d[0], d[1], d[2])
+#: ``(stamp_ns, source order, seq)`` of a pending delivery: the order they are handled in.
+_delivery_key: Callable[[tuple[int, int, int, Topic, Message]], tuple[int, int, int]] = \
+    operator.itemgetter(0, 1, 2)

@@ -63,3 +63,20 @@ def test_order_zero_passes_through() -> None:
 def test_invalid_filter(order: int, cutoff: float, field: str) -> None:
     with pytest.raises(ValueError, match=rf"^{field}: "):
         ButterworthLowpass(order, cutoff, FS)
+
+
+@pytest.mark.parametrize("order", [0, 1, 2, 3, 4])
+def test_step_floats_is_step_bit_for_bit(order: int) -> None:
+    rng = np.random.default_rng(order)
+    a = ButterworthLowpass(order, 100.0, 1000.0)
+    b = ButterworthLowpass(order, 100.0, 1000.0)
+    x0 = rng.standard_normal(6)
+    a.reset(x0)
+    b.reset(x0)
+    for _ in range(200):
+        x = rng.standard_normal(6) * 10.0
+        want = a.step(x)
+        b.step_floats(x.tolist())
+        assert np.array_equal(b.output, want) and np.array_equal(a.output, want)
+    with pytest.raises(ValueError):
+        b.step_floats([0.0] * 5)
