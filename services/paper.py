@@ -272,16 +272,22 @@ CLAIMS: tuple[_Claim, ...] = (
            _claim_vts_above,
            "Eq. 19 as written has the fixed point F_p = F_d·kp/(1+kp) (2.86 N for kp 0.4), below "
            "F_d for any units; the paper's 'above F_d' needs the F_d term with the other sign "
-           "(then F_d·(1+kp)/... = 17.1 N, notes item 4). We emulate the equation as written."),
+           "(17.1 N, notes item 4). We emulate the equation as written, so VTS's mean sits at "
+           "or below that fixed point (the detail column prints it beside each mean)."),
     _Claim("ese_fluctuates_with_stiffness",
            "Group 1: ESE fluctuates more as the environmental stiffness rises (Section 4.1: "
            "'several small' -> 'many large' fluctuations).",
            "ESE's std over t ≥ 60 s strictly increases with k_e across the materials run.",
            _claim_ese_fluctuates,
-           "In the emulator ESE's fluctuation grows with k_e only through the stiffness "
-           "estimate's sensitivity to position error (notes item 5); here its contact "
-           "transient dominates instead (29-49 N overshoots, slow oscillation, on the sponge "
-           "a loss of contact), so the ordering of the stds is not the paper's."),
+           "ESE's std is dominated by its contact transient, not by k_e: 24-43 N peaks, a slow "
+           "oscillation and on the sponge a loss of contact (notes item 5 expect 12-19 N). Two "
+           "emulator causes found (docs/paper.md): the first sample arrives before any robot "
+           "state, so x_start comes from the planned trajectory (0) while later x are absolute "
+           "(0.30 m), and the pre-contact target x_start - F_d/K_p lies 0.33 m below the tool "
+           "(approach 10x too fast: 3.3 vs 0.33 mm/s at 1 s); and the second difference of "
+           "x̂_d (eq. 13's ẍ_d, 50 ms samples) at the first noisy k̂_e estimates kicks the "
+           "command by tens of mm/s at contact, which the first fix alone does not remove "
+           "(sponge still 43 N, protective stop at 50 N)."),
     _Claim("ur5_overshoot_at_contact",
            "Group 2: the UR5 overshoots at contact (Section 4.2: F_pmax 15.93 / 14.76 / 14.07 N).",
            f"Every Group 2 case peaks above F_d + {OVERSHOOT_MARGIN_N} N before the steady "
@@ -291,10 +297,10 @@ CLAIMS: tuple[_Claim, ...] = (
            "Group 3: no overshoot in the contact phase on the Xmate7Pro (Section 4.3).",
            f"Every Group 3 case's whole-run peak is at most F_d + {OVERSHOOT_MARGIN_N} N.",
            _claim_no_overshoot_xmate,
-           "The contact peaks are below the line (11.3-12.2 N at t ≈ 0.2 s); what crosses it is "
-           "group3_slope late in the run (12.9 N at 54.6 s): on the slope the fluctuation "
-           "grows abruptly from t ≈ 49 s (Group 4's slope cases alike, 50-55 s), late in the "
-           "uphill scan; not yet explained, and not the contact."),
+           "A peak above the line late in a scan is not the contact: the 12.9 N at 54.6 s that "
+           "group3_slope once had was the tool stalling at the Xmate7Pro's stretched-elbow "
+           "singularity when the 0.39 m scan ran along the arm's reach (fixed by the scan "
+           "placement, tests/paper/test_scan_paths.py); look at the peak time first."),
     _Claim("impc_lowers_std_curved",
            "Group 4 (c): Impc lowers the standard deviation on the curved surface (1.90 -> "
            "1.37 N, Section 4.5).",
@@ -304,7 +310,7 @@ CLAIMS: tuple[_Claim, ...] = (
            "emulated loop 58 % of the variance is a broad 2-10 Hz loop resonance and 22 % the "
            "20 Hz vibration seen directly by the sensor; B(t) in [300, 380] N·s/m (I_imp a sum "
            "over the 10 samples) shifts that resonance but does not damp it: the std drops "
-           "~2 %, not 28 % (docs/paper.md: sensor filter and integrand ruled out)."),
+           "by -2 to +1 %, not -28 % (docs/paper.md: sensor filter and integrand ruled out)."),
     _Claim("nvts_zero_steady_error",
            "NVTS tracks with zero steady-state error (Section 5).",
            f"Every NVTS case of Groups 1-3 has |mean − F_d| ≤ {ZERO_ERROR_BAND_N} N.",

@@ -5,7 +5,7 @@
 # 20 Hz sinusoid plus 0.65 N noise (band 100 Hz) along z at the TCP: case (c)
 # is the notes' item 6 (1 N at 20 Hz + 0.65 N near NVTS's margin at k_e 1.2e4, T_R 7.5 ms);
 # cases (a), (b) half the sinusoid and half the noise (the paper: the disturbance grows with the
-# surface's complexity). Start and scan path as Group 3.
+# surface's complexity). Start and scan path as Group 3 (y = 0.45 m).
 description: Paper Group 4 (c), engineering-plastic dome R 1 m without cushion, k_e 1.2e4 N/m, Xmate7Pro + polishing vibration, NVTS
 robot: xmate7pro     # configs/robots/xmate7pro.yaml: T_R 7.5 ms, sensor xmate7pro_4ms (noise 0.15 N, docs/paper.md)
 environment: curved_engineering_plastic_polishing_r1m
@@ -19,7 +19,7 @@ links:
 motion:
   start_height_m: 0.0005
   tangential_velocity_m_s: [0.0065, 0.0, 0.0]
-contact_point_m: [0.35591, 0.00000, 0.30033]
+contact_point_m: [-0.19500, 0.45000, 0.30033]
 disturbance:
   enabled: true
   sine_amplitude_N: [1.0]

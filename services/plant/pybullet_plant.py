@@ -299,7 +299,34 @@ class PyBulletPlant(Plant):
         rot = _rot_between(r_home[:, 2], axis) @ r_home
         # Sphere centre on the normal line through the contact point, gap h.
         centre = s.contact_point + (r + self.config.start_height_m) * s.normal
-        return self.kin.ik(centre + r * axis, rot, q_home)
+        target = centre + r * axis
+        return self.kin.ik(target, rot, self._seed_toward(target, q_home))
+
+    def _seed_toward(self, target: np.ndarray, q_home: np.ndarray) -> np.ndarray:
+        """``q_home`` with the base joint turned by the azimuth from the home TCP to
+        ``target``: the arm keeps its home shape, faced toward the work.
+
+        A contact point far to the side of the home pose (e.g. a scan path placed
+        across the arm's reach rather than along it, docs/plant.md) is out of the
+        local IK's reach from ``q_home`` itself. Only applied when the first joint
+        turns the whole arm about the base z axis (checked on the model); for a
+        6-DoF arm the result is the same solution branch as from ``q_home``.
+        """
+        p_home, _ = self.kin.fk(q_home)
+        dphi = math.atan2(target[1], target[0]) - math.atan2(p_home[1], p_home[0])
+        dphi = math.atan2(math.sin(dphi), math.cos(dphi))
+        if abs(dphi) < 1e-9 or math.hypot(p_home[0], p_home[1]) < 1e-6:
+            return q_home
+        q = q_home.copy()
+        q[0] += dphi
+        if not (self.kin.lower[0] <= q[0] <= self.kin.upper[0]):
+            return q_home
+        p_turned, _ = self.kin.fk(q)
+        c, sn = math.cos(dphi), math.sin(dphi)
+        expected = np.array(
+            [c * p_home[0] - sn * p_home[1], sn * p_home[0] + c * p_home[1], p_home[2]]
+        )
+        return q if float(np.linalg.norm(p_turned - expected)) < 1e-9 else q_home
 
     # -- Plant interface ---------------------------------------------------------
     @property

@@ -50,10 +50,12 @@ def test_case_validates(name: str) -> None:
 
 
 def test_scan_speeds_are_the_papers() -> None:
-    # Speeds; group2_slope scans downhill (-x, docs/paper.md), the others along +x.
-    v = {n: abs(load_scenario(n).motion.tangential_velocity_m_s[0]) for n in GROUP23 + GROUP4}
+    # Speeds; the slopes are scanned downhill (-x; Groups 3-4 keep Group 2's settings,
+    # docs/paper.md), the others along +x.
+    v = {n: load_scenario(n).motion.tangential_velocity_m_s[0] for n in GROUP23 + GROUP4}
+    assert all((v[n] < 0.0) == ("slope" in n) for n in v)
+    v = {n: abs(x) for n, x in v.items()}
     assert v["group2_flat"] == v["group2_slope"] == 0.005
-    assert load_scenario("group2_slope").motion.tangential_velocity_m_s[0] < 0.0
     assert v["group2_curved"] == 0.002
     assert all(v[n] == 0.0065 for n in v if not n.startswith("group2"))
 
