@@ -61,6 +61,8 @@ class AdmittanceParams(CommonParams):
 class AdmittanceController(Controller):
     """Fixed admittance of eq. 5 with F_d as force reference."""
 
+    uses_position = True
+
     def __init__(self, params: AdmittanceParams, task: ControlTask) -> None:
         self.params = params
         super().__init__(task, params)

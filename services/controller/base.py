@@ -279,6 +279,10 @@ class Controller(ABC):
     Pure: no clock, no I/O, no randomness.
     """
 
+    #: The law reads the absolute tool position ``m.x``: without a robot state it
+    #: holds (zero velocity) instead of running on the planned trajectory.
+    uses_position: bool = False
+
     def __init__(self, task: ControlTask, limits: CommonParams) -> None:
         self.task = task
         self.limits = limits
@@ -328,12 +332,20 @@ class Controller(ABC):
             self._planned_x += self._planned_xdot * dt_s
         f_p = self.pressing_force(sample, state)
         n = self.task.normal
+        in_contact = f_p >= self.task.contact_force_N
         if state is not None:
             x = sum(n[i] * state.tool_position_m[i] for i in range(3))
             xdot = sum(n[i] * state.tool_twist[i] for i in range(3))
+        elif self.uses_position:
+            # No robot state yet (the first sample can come before the first state):
+            # the planned x starts at 0, not at the tool's absolute position, and a
+            # law anchored on its first x (ESE's x_start, admittance's x_d) would
+            # aim metres off. Hold still until the position is known.
+            self._planned_xdot = 0.0
+            return ControlOutput(twist=(0.0,) * 6, normal_velocity_m_s=0.0,
+                                 pressing_force_N=f_p, in_contact=in_contact, saturated=False)
         else:
             x, xdot = self._planned_x, self._planned_xdot
-        in_contact = f_p >= self.task.contact_force_N
         if in_contact:
             self._contact_seen = True
         k = self._scale

@@ -70,6 +70,8 @@ class EseParams(CommonParams):
 class EseController(Controller):
     """ESE (eqs. 10-13) with x_e taken at first contact."""
 
+    uses_position = True
+
     def __init__(self, params: EseParams, task: ControlTask) -> None:
         self.params = params
         super().__init__(task, params)

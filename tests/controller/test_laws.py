@@ -261,3 +261,31 @@ def test_controller_config_names_the_bad_field() -> None:
         ControllerConfig(tangential_velocity_m_s=(0.0, 0.0, 0.01))
     with pytest.raises(ValueError, match=r"^watchdog_ms:"):
         ControllerConfig(watchdog_ms=0.0)
+
+
+@pytest.mark.parametrize("name", ["ese_ur5", "admittance_ur5"])
+def test_position_laws_hold_until_the_first_robot_state(name: str) -> None:
+    """ESE and admittance anchor on the first x they see: a sample before any robot
+    state must not anchor them on the planned trajectory's x = 0 (the tool is at
+    0.3 m), or the approach aims 0.3 m below the tool."""
+    plant = Spring1DPlant(Spring1DConfig(step_ms=1, k_e_N_per_m=2e3, start_height_m=0.003))
+    ctl = _make(name)
+    held = ctl.update(_sample(0, 0, 0.0), None)
+    assert held is not None and held.normal_velocity_m_s == 0.0
+    assert held.twist == (0.0,) * 6
+    reference = _make(name)
+    state = state_from(plant, 0)
+    # after the hold, the law starts from the state's position, as if the held
+    # sample had not been there: the same command as a fresh law given that state
+    a = ctl.update(_sample(1, 50_000_000, 0.0), state)
+    b = reference.update(_sample(0, 50_000_000, 0.0), state)
+    assert a is not None and b is not None
+    anchor = "_x_start" if name.startswith("ese") else "x_d"
+    assert getattr(ctl, anchor) == getattr(reference, anchor) != 0.0
+    # and the commands that follow are those of the fresh law, sample for sample
+    for i in range(2, 12):
+        st = state_from(plant, i)
+        a = ctl.update(_sample(i, (i + 1) * 50_000_000, 0.0), st)
+        b = reference.update(_sample(i - 1, (i + 1) * 50_000_000, 0.0), st)
+        assert a is not None and b is not None
+        assert a.normal_velocity_m_s == pytest.approx(b.normal_velocity_m_s, rel=0.2, abs=1e-6)
