@@ -1,7 +1,8 @@
 """Several rigs at once on one Zenoh network: how cost grows with 1, 2 and 4 rigs.
 
-Each rig is a complete ``forcehil run`` (its own supervisor, recorder and one process
-per service) with its own rig name (``--rig scN_k``); all of them join one Zenoh
+Each rig is a complete ``forcehil run`` (its own supervisor, recorder and controller
+processes; in lockstep the supervisor hosts plant, sensor and robot server, in realtime
+each service is a process) with its own rig name (``--rig scN_k``); all of them join one Zenoh
 network: every process connects to one hub peer that this benchmark opens (user
 ``--connect``/``--listen`` flags, so the supervisor's default per-run loopback
 topology is replaced). Rigs of one case start together.

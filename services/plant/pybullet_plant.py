@@ -22,14 +22,17 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-import pybullet as pb
-from pybullet_utils.bullet_client import BulletClient
 
 from services.models import RobotModel
 from services.plant.base import Plant, PlantTruth
 from services.plant.disturbance import Disturbance, DisturbanceConfig
 from services.plant.environment import Environment
 from services.plant.kinematics import TcpKinematics
+from services.plant.quiet import c_stdio_silenced
+
+with c_stdio_silenced():  # the C side prints a build-time banner on import
+    import pybullet as pb
+    from pybullet_utils.bullet_client import BulletClient
 
 __all__ = ["PlantConfig", "PyBulletPlant", "SurfaceFrame"]
 
@@ -163,7 +166,8 @@ class PyBulletPlant(Plant):
         self._disturbance = Disturbance(
             config.disturbance, self._dt, rng if rng is not None else np.random.default_rng(0)
         )
-        self._client: BulletClient | None = BulletClient(connection_mode=pb.DIRECT)
+        with c_stdio_silenced():  # it prints "argv[0]=" on connect
+            self._client: BulletClient | None = BulletClient(connection_mode=pb.DIRECT)
         self._cid: int = self._client._client
         try:
             self._build()
