@@ -17,8 +17,10 @@ x_e = x_start), which drives the approach. k̂_e is updated only while
 x_e - x_p >= ``min_deflection_m`` (a tiny deflection gives 0/0); until the
 first estimate K̂_ef = K_p, or uses ``k_e_initial_N_per_m`` when given.
 ẋ_d and ẍ_d (Remark 1) are backward differences of x̂_d over sample intervals
-(s); they restart from zero at first contact, where x_d switches law, and are
-dropped with ``desired_derivatives: false``.
+(s); they restart from zero where x_d switches law: at first contact, and at
+the first k̂_e estimate (before it K̂_ef = K_p is a placeholder, not an
+estimate, and x̂_d steps by F_d/k̂_e there; a difference across that step is
+no derivative of eq. 12's trajectory). Dropped with ``desired_derivatives: false``.
 """
 
 from __future__ import annotations
@@ -110,7 +112,10 @@ class EseController(Controller):
         if self.x_e is None and m.in_contact:
             self.x_e = m.x
             switched = True
+        had_estimate = self.k_e_hat is not None
         x_d = self._desired(m)
+        # The first estimate replaces the K_p placeholder: a switch of law, like contact.
+        switched = switched or (not had_estimate and self.k_e_hat is not None)
         if p.desired_derivatives and m.dt_s is not None and self.x_d is not None and not switched:
             xd_dot = (x_d - self.x_d) / m.dt_s
             self._xd_ddot = (xd_dot - self._xd_dot) / m.dt_s

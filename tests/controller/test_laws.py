@@ -10,9 +10,10 @@ import pytest
 import yaml
 from ctrl_loop import run_loop, sample_from, state_from
 
-from protocol import WrenchSample
+from protocol import RobotState, WrenchSample
 from services.controller import Controller, ControlTask, make, register
 from services.controller.core import ControllerConfig
+from services.controller.ese import EseController
 from services.controller.nvts import NvtsController
 from services.controller.nvts_impc import NvtsImpcController
 from services.plant.spring1d import Spring1DConfig, Spring1DPlant
@@ -86,6 +87,47 @@ def test_ese_contact_overshoot_grows_with_stiffness() -> None:
                       start_height_m=0.002).force_N.max() for k in (1e3, 8e3, 2e4)]
     assert peaks[0] < peaks[1] < peaks[2]
     assert peaks[0] > F_D
+
+
+def _state(t_ns: int, z_m: float, vz_m_s: float) -> RobotState:
+    return RobotState(seq=0, stamp_ns=t_ns, source="robot_server", measured_ns=t_ns,
+                      mode="running", q_rad=(0.0, 0.0, z_m), qdot_rad_s=(0.0, 0.0, vz_m_s),
+                      tool_position_m=(0.0, 0.0, z_m), tool_orientation_xyzw=(1.0, 0.0, 0.0, 0.0),
+                      tool_twist=(0.0, 0.0, vz_m_s, 0.0, 0.0, 0.0), commanded_twist=(0.0,) * 6)
+
+
+def test_ese_first_stiffness_estimate_is_a_switch_without_derivative_kick() -> None:
+    """Before the first k̂_e, K̂_ef = K_p is a placeholder and x̂_d steps by F_d/k̂_e when
+    the estimate arrives (10 mm at k_e 1e3). A backward difference across that step
+    is no derivative of eq. 12's trajectory: it commanded ẋ_d ≈ -0.2 m/s and
+    ẍ_d Δt ≈ -0.2 m/s at once. Like first contact, the derivatives restart there."""
+    ctl = _make("ese_ur5")
+    assert isinstance(ctl, EseController)
+    dt_ns, v = 50_000_000, -0.7e-3
+    z = [0.0, -0.035e-3, -0.07e-3, -0.105e-3, -0.14e-3]      # x_e = 0 at first contact
+    forces = [0.6, 0.63, 0.67, 0.7, 0.74]                      # biased k̂ = F / (x_e - x)
+    for i, (zi, fi) in enumerate(zip(z, forces, strict=True)):
+        out = ctl.update(_sample(i + 1, (i + 1) * dt_ns, fi), _state((i + 1) * dt_ns, zi, v))
+        assert out is not None
+        if i == 3:   # deflection 0.105 mm >= min_deflection_m: the first estimate
+            assert ctl.k_e_hat == pytest.approx(0.7 / 0.105e-3)
+            assert ctl._xd_dot == 0.0 and ctl._xd_ddot == 0.0
+            p = ctl.params
+            x_d = ctl.x_d
+            assert x_d is not None
+            accel = (0.7 + p.B_p * (0.0 - v) + p.K_p * (x_d - zi)) / p.M_p
+            assert out.normal_velocity_m_s == pytest.approx(v + accel * 0.05, abs=1e-12)
+    # the next sample differentiates estimate to estimate again
+    assert ctl._xd_dot != 0.0
+
+
+def test_ese_first_estimate_restart_lowers_the_noise_free_contact_peak() -> None:
+    """Noise-free 1-D loop, T_R 50 ms, start 2 mm: the contact peaks with the restart
+    (10.37 / 14.48 / 19.60 N at k_e 1e3 / 8e3 / 2e4) are below those with the derivative
+    taken across the placeholder step (11.51 / 16.60 / 22.06 N)."""
+    peaks = [run_loop(_make("ese_ur5"), duration_s=15.0, t_p_ms=50, k_e_N_per_m=k,
+                      start_height_m=0.002).force_N.max() for k in (1e3, 8e3, 2e4)]
+    assert peaks == pytest.approx([10.37, 14.48, 19.60], abs=0.05)
 
 
 def test_admittance_keeps_the_fixed_stiffness_static_error() -> None:
