@@ -24,7 +24,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -123,7 +123,7 @@ def _run_recorder(args: argparse.Namespace, s: Scenario) -> int:
     from services.launcher import _metadata
     from services.recorder.core import RecorderSink, subscription_key
     from services.runtime.service_host import START_T0_KEY
-    from services.runtime.zenoh_session import announce, open_session
+    from services.runtime.zenoh_session import LivelinessWatcher, announce, open_session
 
     out = Path(args.out or os.environ.get("FORCEHIL_OUT") or f"out/{s.name}")
     out.mkdir(parents=True, exist_ok=True)
@@ -154,9 +154,16 @@ def _run_recorder(args: argparse.Namespace, s: Scenario) -> int:
                 and msg.source == SUPERVISOR_NAME):
             st.stop.set()
 
+    watcher: LivelinessWatcher | None = None
+
     def on_query(query: zenoh.Query) -> None:
         try:
-            body = msgpack.packb({"counts": sink.counts(), "invalid": dict(st.invalid)})
+            # "alive": the services this recorder sees. In peer mode a token arrives
+            # over a direct link only, so a service the recorder sees reaches it:
+            # the supervisor starts the run once it sees every one.
+            alive = sorted(watcher.alive()) if watcher is not None else []
+            body = msgpack.packb({"counts": sink.counts(), "invalid": dict(st.invalid),
+                                  "alive": alive})
             query.reply(query.key_expr, body)
         except Exception as exc:  # a failed reply must not kill zenoh's callback thread
             print(f"recorder: counts query failed: {type(exc).__name__}: {exc}", file=sys.stderr)
@@ -166,7 +173,8 @@ def _run_recorder(args: argparse.Namespace, s: Scenario) -> int:
         qbl = session.declare_queryable(_rig_key(s.rig, RECORDER_COUNTS_TOPIC), on_query)
         _on_signals(st.stop.set)
         try:
-            with announce(session, s.rig, "recorder"):
+            with LivelinessWatcher(session, s.rig) as watcher, \
+                    announce(session, s.rig, "recorder"):
                 # Bounded: a lost supervisor leaves at most the run's length plus a margin.
                 limit = time.monotonic() + max(60.0, 20.0 * s.duration_s) + 120.0
                 while not st.stop.wait(0.1):
@@ -246,6 +254,24 @@ def _query_recorder(session: Any, s: Scenario) -> dict[str, int] | None:
             data = msgpack.unpackb(r.ok.payload.to_bytes(), raw=False)
             return {str(k): int(v) for k, v in data["counts"].items()}
     return None
+
+
+def _wait_recorder_sees(session: Any, s: Scenario, names: Sequence[str],
+                        timeout_s: float) -> list[str]:
+    """Until the recorder sees the liveliness of every one of ``names`` (bounded);
+    returns those it still does not see."""
+    deadline = time.monotonic() + timeout_s
+    missing = list(names)
+    while time.monotonic() < deadline:
+        replies = session.get(_rig_key(s.rig, RECORDER_COUNTS_TOPIC), timeout=1.0)
+        for r in replies:
+            with contextlib.suppress(Exception):  # an error reply or garbage: ask again
+                alive = set(msgpack.unpackb(r.ok.payload.to_bytes(), raw=False)["alive"])
+                missing = [n for n in names if n not in alive]
+        if not missing:
+            return []
+        time.sleep(0.05)
+    return missing
 
 
 def _wait_recorder_quiet(session: Any, s: Scenario, timeout_s: float,
@@ -569,14 +595,30 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
                             raise RunFailed(f"service {p.name} exited with status "
                                             f"{p.popen.returncode}:\n{p.tail()}")
 
+                def recorder_sees(want: list[str]) -> None:
+                    # A child's data reaches the recorder only over a direct peer link,
+                    # which gossip sets up after the child connected to us: wait until
+                    # the recorder sees each one, or its first messages are lost.
+                    missing = _wait_recorder_sees(session, s, want, 60.0)
+                    if missing:
+                        check_children()
+                        raise RunFailed(f"the recorder does not see {missing} within 60 s")
+
                 if runtime == "lockstep":
                     # The external controller is no participant: nothing else makes sure
                     # its subscriber is there before the first sample goes out.
-                    if external and not watcher.wait_for(["controller"], CONTROLLER_GRACE_S):
+                    ext_alive = external and watcher.wait_for(["controller"],
+                                                              CONTROLLER_GRACE_S)
+                    if external and not ext_alive:
                         check_children()
                         print("forcehil run: no controller liveliness token "
                               f"(forcehil/{s.rig}/alive/controller) within "
                               f"{CONTROLLER_GRACE_S:.0f} s; starting anyway", file=sys.stderr)
+                    if not watcher.wait_for(names, 120.0):
+                        check_children()
+                        missing = sorted(set(names) - watcher.alive())
+                        raise RunFailed(f"services {missing} not alive within 120 s")
+                    recorder_sees([*names, *(["controller"] if ext_alive else [])])
                     local = _local_emulator(s, session, external) if hosted else []
                     specs = [p for p in participant_specs(not external)
                              if not hosted or p.name not in EMULATOR_CORES]
@@ -619,6 +661,7 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
                         check_children()
                         missing = sorted(set(all_names) - watcher.alive())
                         raise RunFailed(f"services {missing} not alive within 120 s")
+                    recorder_sees([n for n in all_names if n != "recorder"])
                     t0 = _publish_start(session, s)
                     end = t0 + s.duration_ns
                     death: str | None = None
