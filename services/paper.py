@@ -279,15 +279,18 @@ CLAIMS: tuple[_Claim, ...] = (
            "'several small' -> 'many large' fluctuations).",
            "ESE's std over t ≥ 60 s strictly increases with k_e across the materials run.",
            _claim_ese_fluctuates,
-           "ESE's std is dominated by its contact transient, not by k_e: 24-43 N peaks, a slow "
-           "oscillation and on the sponge a loss of contact (notes item 5 expect 12-19 N). Two "
-           "emulator causes found (docs/paper.md): the first sample arrives before any robot "
-           "state, so x_start comes from the planned trajectory (0) while later x are absolute "
-           "(0.30 m), and the pre-contact target x_start - F_d/K_p lies 0.33 m below the tool "
-           "(approach 10x too fast: 3.3 vs 0.33 mm/s at 1 s); and the second difference of "
-           "x̂_d (eq. 13's ẍ_d, 50 ms samples) at the first noisy k̂_e estimates kicks the "
-           "command by tens of mm/s at contact, which the first fix alone does not remove "
-           "(sponge still 43 N, protective stop at 50 N)."),
+           "ESE's std is dominated by its contact transient, not by k_e. The sensor's noise "
+           "(0.2 N) makes the first stiffness estimates k̂_e = F/(x_e - x) 10-40 % noise at "
+           "0.5-2 N of contact force; eq. 12's x̂_d then jumps millimetres per sample and eq. "
+           "13 adds ẍ_d·Δt (not divided by M_p) to the command: ±10-80 mm/s kicks that the "
+           "robot's lag and acceleration limit turn into a net approach, so the sponge peaks "
+           "at ~43 N and trips the 50 N protective stop; ESE then restarts in contact, never "
+           "estimates k̂_e again and holds a fixed spring at ~17.6 N (a small std at the "
+           "wrong force). With the noise off the same case gives 10.02 N, std 0.06, peak "
+           "16.3 N (docs/controllers.md has the evidence). The paper itself warns that 'a "
+           "small estimation error of x̂_d will lead to a large fluctuation' (4.1). Two "
+           "implementation bugs were fixed on the way: the law anchored on x = 0 before the "
+           "first robot state, and the derivatives ran across the step of the first k̂_e."),
     _Claim("ur5_overshoot_at_contact",
            "Group 2: the UR5 overshoots at contact (Section 4.2: F_pmax 15.93 / 14.76 / 14.07 N).",
            f"Every Group 2 case peaks above F_d + {OVERSHOOT_MARGIN_N} N before the steady "
