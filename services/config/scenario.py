@@ -47,6 +47,9 @@ __all__ = [
     "rng_for",
 ]
 
+#: Longest physics step accepted (ms): a coarser plant cannot resolve a contact.
+MAX_PHYSICS_STEP_MS = 100.0
+
 PlantKind = Literal["pybullet", "spring1d"]
 
 
@@ -220,6 +223,9 @@ class Scenario:
             )
         if not 0 <= self.seed < 2**63:
             raise ValueError(f"seed: {self.seed} must be in [0, 2^63)")
+        if not 0 < self.physics_step_ms <= MAX_PHYSICS_STEP_MS:  # also rejects NaN
+            raise ValueError(f"physics_step_ms: {self.physics_step_ms} must be in "
+                             f"(0, {MAX_PHYSICS_STEP_MS}] ms")
         step_ns = self.physics_step_ns
         if step_ns <= 0 or abs(self.physics_step_ms * 1e6 - step_ns) > 1e-3:
             raise ValueError(

@@ -226,3 +226,14 @@ def test_default_is_the_papers_group2_flat_case() -> None:
     d = load_scenario(DEFAULT)
     g = load_scenario(config_dir() / "scenarios" / "group2_flat.yaml")
     assert dataclasses.replace(d, name=g.name) == g
+
+
+@pytest.mark.parametrize("step", [1e308, float("inf"), float("nan"), -1.0, 0.0, 250.0])
+def test_physics_step_out_of_range_is_one_error(tmp_path: Path, step: float) -> None:
+    """A huge step once overflowed to a traceback (1e308 ms * 1e6 = inf ns)."""
+    d = base()
+    d["physics_step_ms"] = step
+    p = write(tmp_path, d)
+    with pytest.raises(ConfigError) as e:
+        load_scenario(p)
+    assert e.value.field == "physics_step_ms", str(e.value)

@@ -69,7 +69,8 @@ def broken(draw: st.DrawFn) -> tuple[str, str]:
     return op, yaml.safe_dump(data)
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow],
+          derandomize=True)
 @given(broken())
 def test_broken_scenarios_give_one_clear_error(case: tuple[str, str]) -> None:
     op, text = case
