@@ -61,6 +61,14 @@ class IkConfig:
             raise ValueError("max_damping: must be a finite number >= 0")
 
 
+def _damping2(sigma_min: float, ik: IkConfig) -> float:
+    """lambda^2 of the damped least squares for the smallest singular value ``sigma_min``."""
+    if sigma_min < ik.sigma_threshold:
+        ratio = sigma_min / ik.sigma_threshold
+        return ik.max_damping**2 * (1.0 - ratio * ratio)
+    return 0.0
+
+
 def dls_inverse(jacobian: np.ndarray, twist: np.ndarray, ik: IkConfig) -> np.ndarray:
     """Joint velocity that realises ``twist`` (6,) through ``jacobian`` (6, n).
 
@@ -76,12 +84,7 @@ def dls_inverse(jacobian: np.ndarray, twist: np.ndarray, ik: IkConfig) -> np.nda
     wide = n >= m
     gram = jacobian @ jacobian.T if wide else jacobian.T @ jacobian
     eig_min = float(np.linalg.eigvalsh(gram)[0])
-    sigma_min = math.sqrt(max(eig_min, 0.0))
-    if sigma_min < ik.sigma_threshold:
-        ratio = sigma_min / ik.sigma_threshold
-        damping2 = ik.max_damping**2 * (1.0 - ratio * ratio)
-    else:
-        damping2 = 0.0
+    damping2 = _damping2(math.sqrt(max(eig_min, 0.0)), ik)
     size = gram.shape[0]
     if damping2 > 0.0:
         gram = gram + damping2 * np.eye(size)
@@ -169,11 +172,7 @@ class DampedInverse:
             damping2 = 0.0
         else:
             sigma_min = math.sqrt(max(eig_min, 0.0))
-            if sigma_min < ik.sigma_threshold:
-                ratio = sigma_min / ik.sigma_threshold
-                damping2 = ik.max_damping**2 * (1.0 - ratio * ratio)
-            else:
-                damping2 = 0.0
+            damping2 = _damping2(sigma_min, ik)
             if damping2 <= 0.0 and sigma_min < ik.sigma_threshold:
                 # Undamped at a (near-)singularity: dls_inverse's guarded solve.
                 if wide:
