@@ -51,6 +51,7 @@ def build_plant(s: Scenario) -> Plant:
             step_ms=s.physics_step_ms,
             start_height_m=s.motion.start_height_m,
             contact_point_m=s.contact_point_m,
+            dome_top_offset_m=s.dome_top_offset_m,
             disturbance=s.disturbance,
         ),
         rng=rng_for(s.seed, "plant"),

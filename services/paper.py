@@ -309,11 +309,15 @@ CLAIMS: tuple[_Claim, ...] = (
            "1.37 N, Section 4.5).",
            f"std(NVTS+Impc) ≤ (1 − {IMPC_MIN_REDUCTION:g})·std(NVTS) on group4_curved.",
            _claim_impc_curved,
-           "Impc acts only when NVTS runs near its stability margin (notes item 6). In the "
-           "emulated loop 58 % of the variance is a broad 2-10 Hz loop resonance and 22 % the "
-           "20 Hz vibration seen directly by the sensor; B(t) in [300, 380] N·s/m (I_imp a sum "
-           "over the 10 samples) shifts that resonance but does not damp it: the std drops "
-           "by -2 to +1 %, not -28 % (docs/paper.md: sensor filter and integrand ruled out)."),
+           "Impc acts only where NVTS runs near its stability margin (notes item 6). In the "
+           "notes' 1-D loop (k_e 1.2e4, T_R 7.5 ms) 93 % of NVTS's variance is a lightly "
+           "damped ~68 Hz mode that B = 380 N·s/m damps: there Impc lowers the std by ~36 % "
+           "with I_imp = Σ|F_p(i) − F_d| and by ~5 % with a1 as written (10·|window mean − "
+           "F_d|, the shipped reading; tests/controller/test_impc_notes.py). The emulated "
+           "loop is not at that margin: most of its variance is a broad 2-10 Hz resonance "
+           "and the 20 Hz vibration the sensor sees directly, which B(t) in [300, 380] "
+           "N·s/m shifts but does not damp (docs/paper.md: sensor filter and integrand "
+           "ruled out)."),
     _Claim("nvts_zero_steady_error",
            "NVTS tracks with zero steady-state error (Section 5).",
            f"Every NVTS case of Groups 1-3 has |mean − F_d| ≤ {ZERO_ERROR_BAND_N} N.",

@@ -1,7 +1,8 @@
 # Environment curved_engineering_plastic_polishing_r1m: curved_engineering_plastic_polishing
 # (k_e 1.2e4 N/m: the polishing tool of the paper's Group 4 has no cushion) as a dome of
-# radius 1.0 m instead of 0.3 m: Group 4 scans 6.5 mm/s for ~60 s = 0.39 m horizontally,
-# more than a 0.3 m dome's radius; at R = 1 m the surface there is tilted 23 deg. Same
+# radius 1.0 m instead of 0.3 m: Group 4 scans 6.5 mm/s for 100 s = 0.65 m horizontally,
+# more than a 0.3 m dome's diameter; on R = 1 m with the top under the scan's midpoint
+# (scenario dome_top_offset_m) the surface tilts at most 19 deg. Same
 # shape as curved_engineering_plastic_cushion_r1m (Groups 2-3). Added for
 # configs/scenarios/group4_curved_*.yaml (docs/paper.md).
 name: curved_engineering_plastic_polishing_r1m

@@ -1,7 +1,7 @@
 # Environment flat_iron_box_shell_long: flat_iron_box_shell (k_e 5e3 N/m, materials.yaml)
-# on a plate of half side 0.5 m instead of 0.25 m. Added for the paper scenarios
-# (configs/scenarios/group*.yaml, docs/paper.md): a 5-6.5 mm/s scan over 60 s covers
-# 0.3-0.39 m, which runs off the default 0.25 m half side mid-run.
+# on a plate of half side 0.75 m instead of 0.25 m. Added for the paper scenarios
+# (configs/scenarios/group*.yaml, docs/paper.md): a 5-6.5 mm/s scan over 100 s covers
+# 0.5-0.65 m from the contact point, far off the default 0.25 m half side.
 name: flat_iron_box_shell_long
 material:
   name: iron_box_shell
@@ -10,4 +10,4 @@ material:
   friction: 0.2
 geometry:
   kind: flat
-  half_extent_m: 0.5
+  half_extent_m: 0.75

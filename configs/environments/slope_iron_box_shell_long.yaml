@@ -1,5 +1,6 @@
 # Environment slope_iron_box_shell_long: slope_iron_box_shell (15 deg, k_e 5e3 N/m) on a
-# plate of half side 0.5 m instead of 0.25 m, so a 60 s scan at 5-6.5 mm/s stays on it
+# plate of half side 0.75 m instead of 0.25 m, so a 100 s scan at 5-6.5 mm/s (0.5-0.65 m
+# from the contact point) stays on it
 # (added for configs/scenarios/group*.yaml, docs/paper.md).
 name: slope_iron_box_shell_long
 material:
@@ -10,4 +11,4 @@ material:
 geometry:
   kind: slope
   angle_deg: 15.0
-  half_extent_m: 0.5
+  half_extent_m: 0.75

@@ -2,8 +2,8 @@
 # F_d = 10 N, v_x = 2 mm/s, statistics over t >= 40 s. Paper: mean 9.91 N, std 0.35 N,
 # F_pmax 14.07 N (the contact overshoot, so compared with our whole-run peak).
 # Ours: engineering-plastic dome R 1 m through the cushion, k_e 6e3 N/m; start 2 mm above (as default.yaml; notes: 1-3 mm);
-# the surface point is 0.057 m behind the home TCP in x so the 2 mm/s scan
-# passes the arm's home pose mid-run instead of ending near the edge of its reach.
+# the dome's top under the scan's midpoint; the 0.2 m scan (x = -0.1 .. +0.1 m, 100 s) runs
+# along base x at y = 0.45 m, across the arm's reach as Groups 3-4.
 description: Paper Group 2 (c), engineering-plastic dome R 1 m through the cushion, k_e 6e3 N/m, UR5 + 50 ms sensor, NVTS
 robot: ur5
 environment: curved_engineering_plastic_cushion_r1m
@@ -17,9 +17,10 @@ links:
 motion:
   start_height_m: 0.002
   tangential_velocity_m_s: [0.002, 0.0, 0.0]
-contact_point_m: [0.39578, 0.10915, 0.29813]
+contact_point_m: [-0.10000, 0.45000, 0.29813]
+dome_top_offset_m: [0.10000, 0.0]   # the scan crosses the dome's top at mid-run (50 s)
 desired_force_N: 10.0
-duration_s: 60.0
+duration_s: 100.0     # the paper gives none: docs/paper.md "Run length"
 steady_from_s: 40.0
 seed: 1
 reference:

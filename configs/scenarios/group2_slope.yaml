@@ -6,8 +6,8 @@
 # starts at first contact, while the force is still rising; uphill, the surface climbs
 # 5 mm/s * tan 15 deg = 1.34 mm/s under the tool (k_e * 1.34 mm/s = 6.7 N/s on top of the approach
 # overshoot) and the peak reached 20.6 N (T_R 100 ms; 20.9 N at 50 ms); downhill it is 14.1 N.
-# Start 2 mm above (as default.yaml; notes: 1-3 mm); the surface point is 0.143 m AHEAD of the
-# home TCP in x so the 5 mm/s scan passes the arm's home pose mid-run. The tool stays vertical
+# Start 2 mm above (as default.yaml; notes: 1-3 mm); the 0.5 m scan (x = +0.25 .. -0.25 m,
+# 100 s) runs along base x at y = 0.45 m, across the arm's reach. The tool stays vertical
 # (tool_axis vertical): the paper controls the vertical force at a horizontal velocity (4.2).
 description: Paper Group 2 (b), 15 deg slope of the iron box shell scanned downhill, k_e 5e3 N/m, UR5 + 50 ms sensor, NVTS
 robot: ur5
@@ -22,9 +22,9 @@ links:
 motion:
   start_height_m: 0.002
   tangential_velocity_m_s: [-0.005, 0.0, 0.0]
-contact_point_m: [0.59578, 0.10915, 0.29813]
+contact_point_m: [0.25000, 0.45000, 0.29813]
 desired_force_N: 10.0
-duration_s: 60.0
+duration_s: 100.0     # the paper gives none: docs/paper.md "Run length"
 steady_from_s: 40.0
 seed: 1
 reference:

@@ -2,10 +2,9 @@
 # 4 ms sensor, F_d = 10 N, v_x = 6.5 mm/s, statistics over t >= 40 s. Paper: mean
 # 9.99 N, std 0.45 N, F_pmax 12.04 N (in the window: 'not caused by the overshoot').
 # Ours: flat iron box shell, k_e 5e3 N/m; start 0.5 mm above (the free-space approach with these gains is
-# kp*F_d/B_p = 133 mm/s, notes: start near the surface; at 1 mm the impact alone reaches ~13 N); the 0.39 m scan (x = -0.195 .. +0.195 m) runs along base x at
+# kp*F_d/B_p = 133 mm/s, notes: start near the surface; at 1 mm the impact alone reaches ~13 N); the 0.65 m scan (x = -0.325 .. +0.325 m, 100 s) runs along base x at
 # y = 0.45 m, across the arm's reach (base joint at ~1.3-2 rad) rather than along it: at y = 0
-# the arm stretched out (elbow joint4 -> 0, a singularity) at 49-59 s of the scan and the tool stalled
-# (docs/paper.md).
+# the arm stretched out (elbow joint4 -> 0, a singularity) and the tool stalled (docs/paper.md).
 description: Paper Group 3 (a), flat iron box shell, k_e 5e3 N/m, Xmate7Pro + 4 ms sensor, NVTS
 robot: xmate7pro     # configs/robots/xmate7pro.yaml: T_R 7.5 ms, sensor xmate7pro_4ms (noise 0.15 N, docs/paper.md)
 environment: flat_iron_box_shell_long
@@ -19,9 +18,9 @@ links:
 motion:
   start_height_m: 0.0005
   tangential_velocity_m_s: [0.0065, 0.0, 0.0]
-contact_point_m: [-0.19500, 0.45000, 0.30033]
+contact_point_m: [-0.32500, 0.45000, 0.30033]
 desired_force_N: 10.0
-duration_s: 60.0
+duration_s: 100.0     # the paper gives none: docs/paper.md "Run length"
 steady_from_s: 40.0
 seed: 1
 reference:

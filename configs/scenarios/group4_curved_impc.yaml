@@ -5,7 +5,7 @@
 # 20 Hz sinusoid plus 0.65 N noise (band 100 Hz) along z at the TCP: case (c)
 # is the notes' item 6 (1 N at 20 Hz + 0.65 N near NVTS's margin at k_e 1.2e4, T_R 7.5 ms);
 # cases (a), (b) half the sinusoid and half the noise (the paper: the disturbance grows with the
-# surface's complexity). Start and scan path as Group 3 (y = 0.45 m).
+# surface's complexity). Start, dome placement and scan path as Group 3 (y = 0.45 m).
 description: Paper Group 4 (c), engineering-plastic dome R 1 m without cushion, k_e 1.2e4 N/m, Xmate7Pro + polishing vibration, NVTS+Impc
 robot: xmate7pro     # configs/robots/xmate7pro.yaml: T_R 7.5 ms, sensor xmate7pro_4ms (noise 0.15 N, docs/paper.md)
 environment: curved_engineering_plastic_polishing_r1m
@@ -19,7 +19,8 @@ links:
 motion:
   start_height_m: 0.0005
   tangential_velocity_m_s: [0.0065, 0.0, 0.0]
-contact_point_m: [-0.19500, 0.45000, 0.30033]
+contact_point_m: [-0.32500, 0.45000, 0.30033]
+dome_top_offset_m: [0.32500, 0.0]   # the scan crosses the dome's top at mid-run (50 s)
 disturbance:
   enabled: true
   sine_amplitude_N: [1.0]
@@ -27,7 +28,7 @@ disturbance:
   noise_std_N: [0.0, 0.0, 0.65]
   noise_band_Hz: 100.0
 desired_force_N: 10.0
-duration_s: 60.0
+duration_s: 100.0     # the paper gives none: docs/paper.md "Run length"
 steady_from_s: 40.0
 seed: 1
 reference:

@@ -19,7 +19,7 @@ links:
 motion:
   start_height_m: 0.0005
   tangential_velocity_m_s: [-0.0065, 0.0, 0.0]
-contact_point_m: [0.19500, 0.45000, 0.30033]
+contact_point_m: [0.32500, 0.45000, 0.30033]
 disturbance:
   enabled: true
   sine_amplitude_N: [0.5]
@@ -27,7 +27,7 @@ disturbance:
   noise_std_N: [0.0, 0.0, 0.3]
   noise_band_Hz: 100.0
 desired_force_N: 10.0
-duration_s: 60.0
+duration_s: 100.0     # the paper gives none: docs/paper.md "Run length"
 steady_from_s: 40.0
 seed: 1
 reference:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -190,6 +191,8 @@ class Scenario:
     physics_step_ms: plant step; every period must be a whole number of steps.
     disturbance: polishing-tool vibration at the TCP (off by default).
     contact_point_m: where the tool meets the surface (base frame), None: below home.
+    dome_top_offset_m: curved surfaces only: the dome's top relative to the contact
+        point in the base x-y plane (m); (0, 0) puts the top at the contact point.
     rig: key prefix segment ``forcehil/<rig>/``.
     reference: the paper's numbers for this case.
     """
@@ -208,6 +211,7 @@ class Scenario:
     physics_step_ms: float = 1.0
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     contact_point_m: tuple[float, ...] | None = None
+    dome_top_offset_m: tuple[float, float] = (0.0, 0.0)
     rig: str = "default"
     description: str = ""
     reference: PaperReference | None = None
@@ -249,6 +253,16 @@ class Scenario:
                     f"links.{name}.delay_ms: {link.delay_ms} ms is below one physics step "
                     f"({self.physics_step_ms} ms): nothing on a network is instantaneous"
                 )
+        off = self.dome_top_offset_m
+        if len(off) != 2 or not all(math.isfinite(v) for v in off):
+            raise ValueError(f"dome_top_offset_m: {list(off)} must be 2 finite values (x, y, m)")
+        geom = self.environment.geometry
+        if any(off) and geom.kind != "curved":
+            raise ValueError(f"dome_top_offset_m: {list(off)} needs a curved environment "
+                             f"(environment.geometry.kind is {geom.kind!r})")
+        if math.hypot(*off) > 0.5 * geom.radius_m:
+            raise ValueError(f"dome_top_offset_m: {list(off)} is more than half the dome's "
+                             f"radius ({geom.radius_m} m) from the contact point")
         from protocol import validate_rig
 
         try:

@@ -53,6 +53,10 @@ class PlantConfig:
     contact_point_m: where the tool meets the surface (base frame, m): the surface
         passes through it with the geometry's normal there. ``None``: under the
         robot's home TCP, so the arm starts at (or next to) its home pose.
+    dome_top_offset_m: ``curved`` only: where the dome's top is, relative to the
+        contact point, in the base x-y plane (m). (0, 0): the contact point is the
+        top. Otherwise the dome is raised so that it still passes through the
+        contact point, whose normal then tilts away from the top.
     tool_axis: ``vertical`` (tool along -z of the base, as in the paper, which
         controls the vertical force also on the slope) or ``normal`` (along -normal).
     gravity: gravity on the arm and tool (9.81 m/s^2 along -z).
@@ -64,6 +68,7 @@ class PlantConfig:
     step_ms: float = 1.0
     start_height_m: float = 0.002
     contact_point_m: tuple[float, ...] | None = None
+    dome_top_offset_m: tuple[float, float] = (0.0, 0.0)
     tool_axis: Literal["vertical", "normal"] = "vertical"
     gravity: bool = True
     position_gain: float = 0.1
@@ -83,6 +88,10 @@ class PlantConfig:
             or not all(math.isfinite(x) for x in self.contact_point_m)
         ):
             raise ValueError("contact_point_m: must be 3 finite values (x, y, z in m) or null")
+        if len(self.dome_top_offset_m) != 2 or not all(
+            math.isfinite(x) for x in self.dome_top_offset_m
+        ):
+            raise ValueError("dome_top_offset_m: must be 2 finite values (x, y in m)")
         if self.tool_axis not in ("vertical", "normal"):
             raise ValueError(f"tool_axis: {self.tool_axis!r}; allowed: vertical, normal")
         if not (0.0 < self.position_gain <= 1.0):
@@ -278,8 +287,18 @@ class PyBulletPlant(Plant):
             p_home, r_home = self.kin.fk(np.array(self.robot.home_q))
             centre = p_home - self.robot.tip_radius_m * r_home[:, 2]
             cp = centre - (self.robot.tip_radius_m + self.config.start_height_m) * n
-        centre = cp - g.radius_m * n if g.kind == "curved" else np.zeros(3)
-        return SurfaceFrame(g.kind, cp, n, g.radius_m if g.kind == "curved" else 0.0, centre)
+        if g.kind != "curved":
+            return SurfaceFrame(g.kind, cp, n)
+        d = np.array([*self.config.dome_top_offset_m, 0.0])
+        d2 = float(d @ d)
+        if d2 > (0.5 * g.radius_m) ** 2:
+            raise ValueError(f"dome_top_offset_m: {math.sqrt(d2):.3f} m is more than half the "
+                             f"dome's radius ({g.radius_m} m) from the contact point")
+        # The top sits above the contact point by R - sqrt(R^2 - d^2), so the sphere
+        # still passes through cp; the normal there points away from the top.
+        top = cp + d + (g.radius_m - math.sqrt(g.radius_m**2 - d2)) * n
+        centre = top - g.radius_m * n
+        return SurfaceFrame(g.kind, cp, (cp - centre) / g.radius_m, g.radius_m, centre)
 
     def _make_surface(self) -> int:
         c, g, s = self._bullet, self.environment.geometry, self.surface

@@ -70,7 +70,7 @@ def test_overrides_by_dotted_path() -> None:
     assert s.motion.tangential_velocity_m_s == (0.002, 0.0, 0.0)
     assert s.seed == 7 and s.duration_s == 5.0
     # the statistics window keeps its fraction of a shortened run
-    assert s.steady_from_s == pytest.approx(5.0 * 40.0 / 60.0)
+    assert s.steady_from_s == pytest.approx(5.0 * 40.0 / 100.0)
 
 
 def test_override_swaps_whole_parts_by_name() -> None:
@@ -138,6 +138,15 @@ def test_override_does_not_touch_file_data() -> None:
             "environment.material",
             "no material",
         ),
+        (lambda d: d.update(dome_top_offset_m=[0.1, 0.0]), "dome_top_offset_m",
+         "needs a curved environment"),
+        (
+            lambda d: d.update(environment="curved_engineering_plastic_cushion_r1m",
+                               dome_top_offset_m=[0.4, 0.4]),
+            "dome_top_offset_m",
+            "more than half the dome's radius",
+        ),
+        (lambda d: d.update(dome_top_offset_m=[0.1]), "dome_top_offset_m", "2 elements"),
     ],
 )
 def test_bad_scenario_one_error_naming_field(tmp_path: Path, mutate, field: str, text: str) -> None:

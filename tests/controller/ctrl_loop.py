@@ -3,11 +3,18 @@
 The sensor samples the plant truth every ``t_p`` (no noise) and the controller
 answers each sample at once; its twist is the plant's velocity target until
 the next answer. The plant lag T_R models the robot's G_R (eq. 26).
+
+An optional disturbance (a force in N, one value per millisecond) enters either
+the sensor reading only (``"sensor"``: added to the pressing force the sensor
+reports, the contact is untouched) or the contact (``"surface"``: the surface is
+displaced towards the tool by d/k_e, so the true force and the sensor both carry
+it, clipped at 0 out of contact). Without one the loop is exactly the plain one.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Literal
 
 import numpy as np
 
@@ -15,7 +22,10 @@ from protocol import RobotState, WrenchSample
 from services.controller.base import Controller, ControlOutput
 from services.plant.spring1d import Spring1DConfig, Spring1DPlant
 
-__all__ = ["LoopResult", "run_loop", "sample_from", "state_from"]
+__all__ = ["DisturbanceEntry", "LoopResult", "run_loop", "sample_from", "state_from"]
+
+#: Where a disturbance enters the loop (module doc).
+DisturbanceEntry = Literal["sensor", "surface"]
 
 
 @dataclass
@@ -71,14 +81,29 @@ def run_loop(
     T_R_s: float = 0.05,
     start_height_m: float = 0.002,
     with_state: bool = True,
+    disturbance_N: np.ndarray | None = None,
+    disturbance_entry: DisturbanceEntry = "sensor",
 ) -> LoopResult:
-    """Run the loop for ``duration_s`` with 1 ms physics steps."""
+    """Run the loop for ``duration_s`` with 1 ms physics steps.
+
+    disturbance_N: optional pressing-force disturbance (N), ``round(duration_s *
+    1000) + 1`` values, entry j at t = j ms; enters as ``disturbance_entry`` says.
+    ``force_N`` is then the true contact force (with the displaced surface for
+    ``"surface"``) and each output's ``pressing_force_N`` what the sensor read.
+    """
+    if disturbance_entry not in ("sensor", "surface"):
+        raise ValueError(f"disturbance_entry: {disturbance_entry!r} must be 'sensor' or 'surface'")
     plant = Spring1DPlant(
         Spring1DConfig(
             step_ms=1.0, k_e_N_per_m=k_e_N_per_m, T_R_s=T_R_s, start_height_m=start_height_m
         )
     )
     n_steps = round(duration_s * 1000)
+    d: np.ndarray | None = None
+    if disturbance_N is not None:
+        d = np.asarray(disturbance_N, dtype=np.float64)
+        if d.shape != (n_steps + 1,) or not np.all(np.isfinite(d)):
+            raise ValueError(f"disturbance_N: must be {n_steps + 1} finite values, one per ms")
     t = np.empty(n_steps)
     f = np.empty(n_steps)
     result = LoopResult(t_s=t, force_N=f)
@@ -86,7 +111,10 @@ def run_loop(
     for k in range(n_steps):
         if k % t_p_ms == 0:
             state = state_from(plant, seq) if with_state else None
-            out = controller.update(sample_from(plant, seq), state)
+            sample = sample_from(plant, seq)
+            if d is not None:
+                sample = _disturbed(sample, plant, float(d[k]), disturbance_entry)
+            out = controller.update(sample, state)
             seq += 1
             assert out is not None
             result.outputs.append(out)
@@ -95,5 +123,28 @@ def run_loop(
             plant.set_joint_velocity_targets(np.array(out.twist[:3]))
         plant.step()
         t[k] = plant.sim_ns * 1e-9
-        f[k] = plant.contact_force_N
+        if d is not None and disturbance_entry == "surface":
+            f[k] = _surface_force(plant, float(d[k + 1]))
+        else:
+            f[k] = plant.contact_force_N
     return result
+
+
+def _surface_force(plant: Spring1DPlant, d_N: float) -> float:
+    """The contact force with the surface displaced towards the tool by d/k_e (N, >= 0)."""
+    cfg = plant.config
+    truth = plant.truth()
+    depth = cfg.surface_height_m + d_N / cfg.k_e_N_per_m - float(truth.q[2])
+    if depth <= 0.0:
+        return 0.0
+    return max(0.0, cfg.k_e_N_per_m * depth - cfg.damping_N_s_per_m * float(truth.qdot[2]))
+
+
+def _disturbed(
+    sample: WrenchSample, plant: Spring1DPlant, d_N: float, entry: DisturbanceEntry
+) -> WrenchSample:
+    """``sample`` with the disturbance in it (sensor z = -base z: a press reads negative)."""
+    fx, fy, fz = sample.force_N
+    if entry == "sensor":
+        return replace(sample, force_N=(fx, fy, fz - d_N))
+    return replace(sample, force_N=(fx, fy, -_surface_force(plant, d_N)))

@@ -35,8 +35,8 @@ def _surface_rate(s: Scenario, offset: np.ndarray, v: np.ndarray) -> float:
     if g.kind == "slope":
         return float(v[0] * math.tan(math.radians(g.angle_deg)))
     if g.kind == "curved":
-        r2 = float(offset[0] ** 2 + offset[1] ** 2)
-        return float(-(offset[0] * v[0] + offset[1] * v[1]) / math.sqrt(g.radius_m**2 - r2))
+        u = offset[:2] - np.array(s.dome_top_offset_m)
+        return float(-(u @ v[:2]) / math.sqrt(g.radius_m**2 - float(u @ u)))
     return 0.0
 
 
@@ -45,7 +45,9 @@ def _surface_dz(s: Scenario, offset: np.ndarray) -> float:
     if g.kind == "slope":
         return float(offset[0] * math.tan(math.radians(g.angle_deg)))
     if g.kind == "curved":
-        return math.sqrt(g.radius_m**2 - float(offset[0] ** 2 + offset[1] ** 2)) - g.radius_m
+        top = np.array(s.dome_top_offset_m)
+        u = offset[:2] - top
+        return math.sqrt(g.radius_m**2 - float(u @ u)) - math.sqrt(g.radius_m**2 - float(top @ top))
     return 0.0
 
 

@@ -246,6 +246,30 @@ def test_start_height_and_tool_axis() -> None:
             plant.close()
 
 
+def test_dome_top_offset_keeps_the_contact_point_on_the_dome() -> None:
+    """The top moves by the offset and up; the start sits on the tilted side, 0.5 mm off."""
+    model = robot_model("xmate7pro")
+    cp = np.array([-0.325, 0.45, 0.30033])
+    env = Environment(geometry=Geometry(kind="curved", radius_m=1.0))
+    plant = PyBulletPlant(model, env, PlantConfig(start_height_m=0.0005, contact_point_m=tuple(cp),
+                                                  dome_top_offset_m=(0.325, 0.0)))
+    try:
+        s = plant.surface
+        assert s.distance_and_normal(cp)[0] == pytest.approx(0.0, abs=1e-12)
+        top = s.centre + np.array([0.0, 0.0, 1.0])
+        np.testing.assert_allclose(top[:2], [0.0, 0.45], atol=1e-12)
+        assert top[2] - cp[2] == pytest.approx(1.0 - np.sqrt(1.0 - 0.325**2), abs=1e-12)
+        # Tilted away from the top by asin(0.325) = 19 deg.
+        assert np.degrees(np.arccos(s.normal[2])) == pytest.approx(18.97, abs=0.01)
+        assert s.normal[0] < 0.0
+        d, _ = s.distance_and_normal(plant.tip_centre())
+        assert d - model.tip_radius_m == pytest.approx(0.0005, abs=1e-7)
+    finally:
+        plant.close()
+    with pytest.raises(ValueError, match="dome_top_offset_m"):
+        PyBulletPlant(model, env, PlantConfig(dome_top_offset_m=(0.6, 0.0)))
+
+
 def test_config_validation() -> None:
     with pytest.raises(ValueError, match="step_ms"):
         PlantConfig(step_ms=0.0)
@@ -255,6 +279,8 @@ def test_config_validation() -> None:
         PlantConfig(start_height_m=-0.05)
     with pytest.raises(ValueError, match="contact_point_m"):
         PlantConfig(contact_point_m=(0.5, 0.0))
+    with pytest.raises(ValueError, match="dome_top_offset_m"):
+        PlantConfig(dome_top_offset_m=(float("nan"), 0.0))
     with pytest.raises(ValueError, match="tool_axis"):
         PlantConfig(tool_axis="sideways")  # type: ignore[arg-type]
     plant = PyBulletPlant(robot_model("xmate7pro"), Environment(), PlantConfig())

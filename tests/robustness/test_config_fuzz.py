@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -99,8 +100,10 @@ def test_broken_scenarios_give_one_clear_error(case: tuple[str, str]) -> None:
 
 def test_cli_validate_subprocess_exit_2_single_line(tmp_path: Path) -> None:
     f = tmp_path / "bad.yaml"
-    f.write_text((REPO / "configs/scenarios/default.yaml").read_text().replace(
-        "duration_s: 60.0", "duration_s: sixty"))
+    text, n = re.subn(r"(?m)^duration_s: .*$", "duration_s: sixty",
+                      (REPO / "configs/scenarios/default.yaml").read_text())
+    assert n == 1
+    f.write_text(text)
     r = subprocess.run([sys.executable, "-m", "services.cli", "validate", str(f)],
                        capture_output=True, text=True, cwd=REPO, env=dict(os.environ), timeout=60)
     assert r.returncode == 2
