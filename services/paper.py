@@ -456,8 +456,8 @@ def run_paper(names: Sequence[str], *, runtime: str, jobs: int, out: Path | str,
                 r = fut.result()
                 results[r["name"]] = r
     wall = time.monotonic() - t0
-    cases = [case_metrics(scenarios[n], results[n]["metrics"], wall_s=results[n]["wall_s"],
-                          error=results[n]["error"]) for n in names]
+    cases = sorted((case_metrics(scenarios[n], results[n]["metrics"], wall_s=results[n]["wall_s"],
+                                 error=results[n]["error"]) for n in names), key=_paper_order)
     figures: list[str] = []
     for g in sorted({c.group for c in cases}):
         members = [c for c in cases if c.group == g and results[c.name]["t"]]
@@ -477,6 +477,16 @@ def run_paper(names: Sequence[str], *, runtime: str, jobs: int, out: Path | str,
     (out / "paper.json").write_text(json.dumps(_to_json(run), indent=2), encoding="utf-8")
     (out / "paper.md").write_text(render_markdown(run), encoding="utf-8")
     return run
+
+
+#: Column order of the laws within one case, as in the paper's figures and Table 3.
+_LAW_ORDER = ("ese", "vts", "nvts", "nvts_impc")
+
+
+def _paper_order(c: CaseMetrics) -> tuple[int, str, int, str]:
+    """The paper's order: group, case letter ((a) flat, (b) slope, (c) curved), law."""
+    law = _LAW_ORDER.index(c.controller) if c.controller in _LAW_ORDER else len(_LAW_ORDER)
+    return c.group, c.case, law, c.name
 
 
 def _law_label(controller: str) -> str:

@@ -110,3 +110,18 @@ def test_targets() -> None:
     assert bad["g2a"]["checks"]["peak in [13, 18] N"] is False
     bad3 = {t["name"]: t for t in check_targets(_replace(ms, "g3a", mean=9.85))}
     assert not bad3["g3a"]["pass"]
+
+
+def test_cases_are_reported_in_the_papers_order() -> None:
+    """(a) flat, (b) slope, (c) curved, laws ESE, VTS, NVTS, NVTS+Impc; not by file name."""
+    from services.paper import _paper_order
+
+    ms = [_m("group3_curved", 3, "c", "nvts", 10, 0.3, 11), _m("group3_flat", 3, "a", "nvts", 10,
+          0.3, 11), _m("group3_slope", 3, "b", "nvts", 10, 0.3, 11),
+          _m("group4_flat_impc", 4, "a", "nvts_impc", 10, 0.3, 11),
+          _m("group4_flat_nvts", 4, "a", "nvts", 10, 0.3, 11),
+          _m("group1_sponge_vts", 1, "a", "vts", 3, 0.2, 3),
+          _m("group1_sponge_ese", 1, "a", "ese", 10, 0.2, 3)]
+    assert [m.name for m in sorted(ms, key=_paper_order)] == [
+        "group1_sponge_ese", "group1_sponge_vts", "group3_flat", "group3_slope",
+        "group3_curved", "group4_flat_nvts", "group4_flat_impc"]
