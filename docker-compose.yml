@@ -7,8 +7,36 @@
 # for every service, starts the run, ends it after the scenario's duration and
 # exits; --abort-on-container-exit then stops the rest.
 #
-# Swap in your own controller: CONTROLLER_CMD="python /work/my_controller.py"
-# (run in the forcehil image) or CONTROLLER_IMAGE=my/image with CONTROLLER_CMD; see README.
+# The rig's services build the forcehil image (tag forcehil:latest) from this
+# repository; pull_policy "build" makes compose build it instead of first trying
+# to pull forcehil:latest from a registry. The controller service does not build:
+# it runs an existing image, by default that same forcehil image
+# (pull_policy "never": compose builds forcehil:latest before it creates any
+# container, and never pulls it).
+#
+# Swap in your own controller:
+# - a program in the forcehil image (it has python with eclipse-zenoh and
+#   msgpack): put it in ./controller (or point CONTROLLER_DIR at its directory),
+#   which is mounted read-only at /controller, and
+#     CONTROLLER_CMD="exec python /controller/my_controller.py" \
+#       SCENARIO=group2_flat docker compose up --build --abort-on-container-exit
+#   (CONTROLLER_CMD is run by /bin/sh -c in the container).
+# - your own image that has /bin/sh and is already local (docker pull / docker
+#   build it first; compose does not pull or build it): CONTROLLER_IMAGE=me/ctl:1
+#   with CONTROLLER_CMD="exec /app/controller".
+# - any other image (pulled from a registry, its own entrypoint, no shell): copy
+#   docker-compose.controller.example.yml and pass both files, see that file.
+#
+# The controller's environment: FORCEHIL_RIG, FORCEHIL_ZENOH_MODE=client,
+# FORCEHIL_ZENOH_CONNECT=tcp/zenoh:7447, FORCEHIL_ZENOH_LISTEN="",
+# FORCEHIL_RUNTIME=realtime, FORCEHIL_SCENARIO, FORCEHIL_OUT, and the three
+# scenario values of protocol/PROTOCOL.md. Compose cannot read the scenario, so
+# those three come from compose variables whose defaults are the default
+# scenario's (and group2_flat's); set them when $SCENARIO differs:
+#   FORCEHIL_DESIRED_FORCE_N          <- DESIRED_FORCE_N          (default 10.0)
+#   FORCEHIL_TANGENTIAL_VELOCITY_M_S  <- TANGENTIAL_VELOCITY_M_S  (default 0.005,0.0,0.0)
+#   FORCEHIL_NORMAL                   <- NORMAL                   (default 0.0,0.0,1.0)
+#
 # The launcher's tests derive each service's command and environment from this
 # file and run them as local processes, so the two cannot drift.
 
@@ -21,14 +49,20 @@ x-forcehil-env: &forcehil-env
   FORCEHIL_SCENARIO: ${SCENARIO:-default}
   FORCEHIL_OUT: /out/${SCENARIO:-default}
 
-x-forcehil-service: &forcehil-service
-  image: forcehil:latest
-  build: .
+# What every forcehil container shares; no image or build (the controller picks its own).
+x-forcehil-common: &forcehil-common
   environment: *forcehil-env
   volumes:
     - ./out:/out
   networks: [rig]
   depends_on: [zenoh]
+
+# The rig's own services: they build the forcehil image.
+x-forcehil-service: &forcehil-service
+  <<: *forcehil-common
+  image: forcehil:latest
+  build: .
+  pull_policy: build
 
 services:
   zenoh:
@@ -49,8 +83,18 @@ services:
     command: ["service", "robot_server", "--scenario", "${SCENARIO:-default}", "--runtime", "realtime"]
 
   controller:
-    <<: *forcehil-service
+    <<: *forcehil-common
     image: ${CONTROLLER_IMAGE:-forcehil:latest}
+    pull_policy: never
+    environment:
+      <<: *forcehil-env
+      FORCEHIL_DESIRED_FORCE_N: "${DESIRED_FORCE_N:-10.0}"
+      FORCEHIL_TANGENTIAL_VELOCITY_M_S: "${TANGENTIAL_VELOCITY_M_S:-0.005,0.0,0.0}"
+      FORCEHIL_NORMAL: "${NORMAL:-0.0,0.0,1.0}"
+    volumes:
+      - ./out:/out
+      # Short syntax: Docker creates the host directory if it does not exist.
+      - ${CONTROLLER_DIR:-./controller}:/controller:ro
     entrypoint: ["/bin/sh", "-c"]
     command: ["${CONTROLLER_CMD:-exec forcehil service controller --runtime realtime}"]
 

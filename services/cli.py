@@ -8,7 +8,9 @@ process starts), and calls a typed ``main``-style function elsewhere.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 
 from services.config import ConfigError
@@ -227,6 +229,14 @@ def _command(name: str) -> Callable[[argparse.Namespace], int]:
     raise AssertionError(name)
 
 
+#: Commands that start child processes (and stop them on KeyboardInterrupt).
+_SUPERVISING = ("run", "paper", "suite", "check-controller", "bench")
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -235,6 +245,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ImportError as exc:
         print(f"forcehil {args.command}: not available in this build ({exc})", file=sys.stderr)
         return 1
+    if args.command in _SUPERVISING and threading.current_thread() is threading.main_thread():
+        # `kill PID` / `timeout` must clean up like Ctrl-C does: the children live in
+        # sessions of their own and would otherwise outlive the launcher.
+        signal.signal(signal.SIGTERM, _interrupt)
     try:
         return command(args)
     except ConfigError as exc:

@@ -33,6 +33,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from services.child import interrupt_workers
 from services.config.scenario import Scenario, config_dir, load_scenario
 
 __all__ = [
@@ -450,11 +451,17 @@ def run_paper(names: Sequence[str], *, runtime: str, jobs: int, out: Path | str,
         for n in names:
             results[n] = _run_one(scenarios[n], runtime, str(out))
     else:
-        with concurrent.futures.ProcessPoolExecutor(max_workers=jobs) as pool:
+        pool = concurrent.futures.ProcessPoolExecutor(max_workers=jobs)
+        try:
             futs = {pool.submit(_run_one, scenarios[n], runtime, str(out)): n for n in names}
             for fut in concurrent.futures.as_completed(futs):
                 r = fut.result()
                 results[r["name"]] = r
+        except BaseException:
+            interrupt_workers(pool)
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
     wall = time.monotonic() - t0
     cases = sorted((case_metrics(scenarios[n], results[n]["metrics"], wall_s=results[n]["wall_s"],
                                  error=results[n]["error"]) for n in names), key=_paper_order)

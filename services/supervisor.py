@@ -42,6 +42,7 @@ from protocol import (
     encode,
     key,
 )
+from services.child import command_argv, stop_group
 from services.config.scenario import Scenario, load_scenario
 
 __all__ = [
@@ -51,6 +52,7 @@ __all__ = [
     "participant_specs",
     "run_networked",
     "service_main",
+    "task_env",
 ]
 
 #: Recorder's queryable: replies a MessagePack map key -> messages recorded.
@@ -420,6 +422,39 @@ def _spawn(name: str, cmd: list[str] | str, logs: Path, env: Mapping[str, str],
     return ServiceProcess(name, popen, log_path, log)
 
 
+def task_env(s: Scenario) -> dict[str, str]:
+    """The task of scenario ``s`` for a swapped controller (protocol/PROTOCOL.md):
+    F_d (N), the force axis (unit, base frame, out of the surface) and the scan
+    velocity (m/s, base frame), vectors as comma-separated floats."""
+    return {
+        "FORCEHIL_DESIRED_FORCE_N": repr(float(s.desired_force_N)),
+        "FORCEHIL_NORMAL": ",".join(repr(float(v)) for v in s.motion.normal),
+        "FORCEHIL_TANGENTIAL_VELOCITY_M_S": ",".join(
+            repr(float(v)) for v in s.motion.tangential_velocity_m_s),
+    }
+
+
+def _wait_alive_or_dead(watcher: Any, names: Sequence[str], procs: list[ServiceProcess],
+                        timeout_s: float) -> bool:
+    """Wait for the liveliness tokens of ``names``, but raise as soon as one of their
+    processes has exited: a controller that dies at start-up is reported at once,
+    with its log, instead of after the whole wait."""
+    from services.launcher import RunFailed
+
+    deadline = time.monotonic() + timeout_s
+    watched = [p for p in procs if p.name in names]
+    while True:
+        if watcher.wait_for(list(names), min(0.2, max(0.0, deadline - time.monotonic()))):
+            return True
+        alive = watcher.alive()
+        for p in watched:
+            if not p.alive() and p.name not in alive:
+                raise RunFailed(f"{p.name} exited with status {p.popen.returncode} before "
+                                f"declaring its liveliness token:\n{p.tail()}")
+        if time.monotonic() >= deadline:
+            return False
+
+
 def _stop_all(procs: list[ServiceProcess], grace_s: float = 5.0) -> None:
     """SIGTERM every still-running child's process group, then SIGKILL after ``grace_s``."""
     for p in procs:
@@ -428,16 +463,9 @@ def _stop_all(procs: list[ServiceProcess], grace_s: float = 5.0) -> None:
                 os.killpg(p.popen.pid, signal.SIGTERM)
     deadline = time.monotonic() + grace_s
     for p in procs:
-        left = max(0.0, deadline - time.monotonic())
-        try:
-            p.popen.wait(timeout=left)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.killpg(p.popen.pid, signal.SIGKILL)
-            p.popen.wait(timeout=5.0)
-        # The group may still hold grandchildren of a user's shell command.
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(p.popen.pid, signal.SIGKILL)
+        # One deadline for all: each group (a user's shell command may leave
+        # grandchildren finishing their SIGTERM handlers) gets what is left of it.
+        stop_group(p.popen, max(0.0, deadline - time.monotonic()), terminate=False)
         p.log.close()
 
 
@@ -581,13 +609,16 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
                         "FORCEHIL_ZENOH_CONNECT": ",".join(connect),
                         "FORCEHIL_ZENOH_LISTEN": ep or "",
                         "FORCEHIL_RUNTIME": runtime,
-                        "FORCEHIL_DESIRED_FORCE_N": repr(s.desired_force_N),
+                        **task_env(s),
                     })
                     if user_cfg:
                         cenv["FORCEHIL_ZENOH_CONFIG"] = _role_cfg(user_cfg, "controller")
                     assert controller_cmd is not None
-                    procs.append(_spawn("controller", ["/bin/sh", "-c", controller_cmd],
-                                        logs, cenv))
+                    try:
+                        procs.append(_spawn("controller", command_argv(controller_cmd),
+                                            logs, cenv))
+                    except (FileNotFoundError, PermissionError) as exc:
+                        raise RunFailed(f"controller: {exc}") from None
 
                 def check_children() -> None:
                     for p in procs:
@@ -607,8 +638,8 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
                 if runtime == "lockstep":
                     # The external controller is no participant: nothing else makes sure
                     # its subscriber is there before the first sample goes out.
-                    ext_alive = external and watcher.wait_for(["controller"],
-                                                              CONTROLLER_GRACE_S)
+                    ext_alive = external and _wait_alive_or_dead(
+                        watcher, ["controller"], procs, CONTROLLER_GRACE_S)
                     if external and not ext_alive:
                         check_children()
                         print("forcehil run: no controller liveliness token "
@@ -657,7 +688,7 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
                         summary_published[f"forcehil/{s.rig}/{k.split('/', 1)[1]}"] += v
                 else:
                     all_names = [*names, "recorder"] + (["controller"] if external else [])
-                    if not watcher.wait_for(all_names, 120.0):
+                    if not _wait_alive_or_dead(watcher, all_names, procs, 120.0):
                         check_children()
                         missing = sorted(set(all_names) - watcher.alive())
                         raise RunFailed(f"services {missing} not alive within 120 s")

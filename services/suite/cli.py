@@ -31,7 +31,7 @@ def default_runtime(controller_cmd: str | None) -> str:
 def suite_command(args: argparse.Namespace) -> int:
     from services.config import ConfigError
     from services.suite.report import write_report
-    from services.suite.suite import run_suite
+    from services.suite.suite import SuiteAborted, run_suite
     from services.suite.sweeps import FULL_GRID, QUICK_GRID, Runner
 
     try:
@@ -50,14 +50,21 @@ def suite_command(args: argparse.Namespace) -> int:
     grid = QUICK_GRID if args.quick else FULL_GRID
     try:
         runner = Runner(args.scenario, out, base_overrides=overrides, runtime=runtime,
-                        controller_cmd=controller, duration_s=duration, jobs=jobs)
+                        controller_cmd=controller, duration_s=duration, jobs=jobs,
+                        progress=lambda line: print(line, file=sys.stderr, flush=True))
     except ConfigError as exc:
         print(f"forcehil suite: error: {exc}", file=sys.stderr)
         return EXIT_BAD_SPEC
     print(f"forcehil suite: {args.scenario} ({runtime}, {'quick' if args.quick else 'full'} "
           f"grid, {jobs} at a time) -> {out}", file=sys.stderr)
-    with runner:
-        result = run_suite(runner, grid, reqs)
+    try:
+        # An abort leaves the with-block by the exception, so the runs still in
+        # flight are interrupted rather than waited for.
+        with runner:
+            result = run_suite(runner, grid, reqs)
+    except SuiteAborted as exc:
+        print(f"forcehil suite: error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     paths = write_report(result, out)
     cl, cp = result.critical_latency, result.critical_period
     print(f"critical sensor-link latency: {cl.bound if cl else '-'} ms; "

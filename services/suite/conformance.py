@@ -42,6 +42,8 @@ from typing import Any
 
 import numpy as np
 
+from services.child import start_command, stop_group
+
 __all__ = ["CheckResult", "ConformanceReport", "check_controller", "format_report",
            "sample_forces"]
 
@@ -147,24 +149,22 @@ class _Replies:
 
 
 def _start(cmd: str, env: dict[str, str], log: Any) -> subprocess.Popen[bytes]:
-    # Its own session, so the whole process group (sh -c and its children) can be killed.
-    return subprocess.Popen(["/bin/sh", "-c", cmd], stdin=subprocess.DEVNULL, stdout=log,
-                            stderr=subprocess.STDOUT, env=env, start_new_session=True)
+    # Its own session, so the whole process group can be stopped (services/child.py).
+    return start_command(cmd, env, log)
 
 
 def _stop(p: subprocess.Popen[bytes], grace_s: float = GRACE_S) -> None:
-    if p.poll() is None:
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(p.pid, signal.SIGTERM)
-    try:
-        p.wait(timeout=grace_s)
-    except subprocess.TimeoutExpired:
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(p.pid, signal.SIGKILL)
-        p.wait(timeout=5.0)
-    # sh -c may have exited while its child lives on in the group.
-    with contextlib.suppress(ProcessLookupError, PermissionError):
-        os.killpg(p.pid, signal.SIGKILL)
+    stop_group(p, grace_s)
+
+
+def _exit_detail(code: int | None) -> str:
+    if code == 0:
+        return "exited cleanly (status 0) on SIGTERM"
+    if code == -signal.SIGTERM:
+        return "ended by SIGTERM (status -15: no handler, or it re-raised)"
+    if code == -signal.SIGKILL:
+        return f"still running {GRACE_S:g} s after SIGTERM: SIGKILLed"
+    return f"exited with status {code} on SIGTERM"
 
 
 def _matching(pub: Any) -> bool:
@@ -218,6 +218,7 @@ def check_controller(
         free_tcp_endpoint,
         open_session,
     )
+    from services.supervisor import task_env
 
     s = load_scenario(scenario)
     period_ns = round(s.robot.sensor.period_ms * 1e6)
@@ -230,8 +231,7 @@ def check_controller(
     env = dict(os.environ)
     env.update({"FORCEHIL_RIG": rig, "FORCEHIL_ZENOH_MODE": "peer",
                 "FORCEHIL_ZENOH_CONNECT": endpoint, "FORCEHIL_ZENOH_LISTEN": "",
-                "FORCEHIL_RUNTIME": "realtime",
-                "FORCEHIL_DESIRED_FORCE_N": repr(s.desired_force_N)})
+                "FORCEHIL_RUNTIME": "realtime", **task_env(s)})
     env.pop("FORCEHIL_ZENOH_CONFIG", None)
     forces = sample_forces(n_samples, s.desired_force_N)
     rng = np.random.default_rng(seed)
@@ -248,7 +248,11 @@ def check_controller(
         procs: list[subprocess.Popen[bytes]] = []
         try:
             def start_and_wait(tag: str) -> bool:
-                p = _start(cmd, env, log)
+                try:
+                    p = _start(cmd, env, log)
+                except (FileNotFoundError, PermissionError) as exc:
+                    report.add(f"subscribes ({tag})", False, str(exc))
+                    return False
                 procs.append(p)
                 t0 = time.monotonic()
                 matched = _wait(lambda: _matching(pub) or p.poll() is not None,
@@ -353,7 +357,7 @@ def check_controller(
             _stop(p)
             gone = _wait(lambda: "controller" not in alive.alive(), 5.0)
             report.add("killed", p.poll() is not None,
-                       f"exited with status {p.returncode} on SIGTERM/SIGKILL"
+                       _exit_detail(p.returncode)
                        + ("" if gone else "; liveliness token still present"))
 
             if not start_and_wait("restart"):

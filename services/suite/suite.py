@@ -20,7 +20,7 @@ from services.suite.bisect import BisectResult, bisect_critical
 from services.suite.require import Requirement, RequirementResult, check_requirement
 from services.suite.sweeps import AXIS_SPECS, Grid, PointResult, Runner, axis_overrides
 
-__all__ = ["SuiteResult", "run_suite"]
+__all__ = ["SuiteAborted", "SuiteResult", "run_suite"]
 
 
 @dataclass
@@ -62,6 +62,10 @@ def _bisect(runner: Runner, axis: str, lo: float, hi: float, resolution: float,
                            quantum=runner.step_ms, geometric=True)
 
 
+class SuiteAborted(RuntimeError):
+    """The suite cannot give a result (its baseline run did not complete)."""
+
+
 def run_suite(
     runner: Runner,
     grid: Grid,
@@ -100,6 +104,12 @@ def run_suite(
                 ov = [*axis_overrides("period.sensor", p, step_ms=step),
                       *axis_overrides("latency.sensor", lat, step_ms=step)]
                 map_f[(float(p), float(lat))] = runner.submit(f"map_p{p:g}_l{lat:g}", ov)
+
+    # A baseline that cannot run (a controller that crashes, a missing program)
+    # means every other point fails the same way: stop here, with its error.
+    base = base_f.result()
+    if base.error is not None:
+        raise SuiteAborted(f"the baseline run failed, so the suite stopped: {base.error}")
 
     crit: dict[str, BisectResult] = {}
     errors: list[BaseException] = []

@@ -23,6 +23,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from services.child import interrupt_workers
 from services.suite.criterion import DEFAULT_CRITERION, StabilityCriterion
 
 __all__ = [
@@ -294,6 +295,7 @@ class Runner:
         keep_recordings: bool = False,
         max_runs: int = 400,
         run_fn: Callable[..., PointResult] = run_point,
+        progress: Callable[[str], None] | None = None,
     ) -> None:
         from services.config.scenario import dump_scenario, load_scenario
 
@@ -309,6 +311,9 @@ class Runner:
         self.jobs = jobs
         self.keep_recordings = keep_recordings
         self.max_runs = max_runs
+        #: Called with one line per finished run (the CLI prints it to stderr).
+        self.progress = progress
+        self.done = 0
         self._run_fn = run_fn
         self._load = load_scenario
         self._dump = dump_scenario
@@ -328,8 +333,12 @@ class Runner:
         self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=get_context("spawn"))
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
         if self._pool is not None:
+            if exc_type is not None:
+                # Interrupted or failed: stop the runs in flight too (each stops its
+                # own children), not only the queued ones.
+                interrupt_workers(self._pool)
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
 
@@ -362,20 +371,39 @@ class Runner:
         if self._pool is None:
             try:
                 placeholder.set_result(self._run_fn(*args, **kw))
+                self._report(label, placeholder.result())
             except Exception as exc:  # surfaced by .result(), as from a pool
                 placeholder.set_exception(exc)
             return placeholder
         inner = self._pool.submit(self._run_fn, *args, **kw)
 
         def relay(done: Future[PointResult]) -> None:
+            if done.cancelled():
+                placeholder.cancel()
+                return
             exc = done.exception()
             if exc is not None:
                 placeholder.set_exception(exc)
             else:
                 placeholder.set_result(done.result())
+                self._report(label, done.result())
 
         inner.add_done_callback(relay)
         return placeholder
+
+    def _report(self, label: str, r: PointResult) -> None:
+        with self._lock:
+            self.done += 1
+            n, total = self.done, self.runs
+        if self.progress is None:
+            return
+        if r.error is not None:
+            what = f"run failed: {r.error.splitlines()[0] if r.error else ''}"
+        else:
+            std = r.metrics.get("std_force_N")
+            what = ("stable" if r.stable else "UNSTABLE") + (
+                f", std {std:.2f} N" if isinstance(std, (int, float)) else "")
+        self.progress(f"[{n}/{total}] {label}: {what} ({r.wall_s:.0f} s)")
 
     def run(self, label: str, overrides: Sequence[str]) -> PointResult:
         return self.submit(label, overrides).result()

@@ -150,3 +150,47 @@ def test_inprocess_default_writes_the_four_files(tmp_path: Path) -> None:
 def test_controller_needs_a_networked_runtime(tmp_path: Path) -> None:
     with pytest.raises(RunFailed, match="networked"):
         run_scenario(small(1.0), "inprocess", tmp_path, controller_cmd="true")
+
+
+@pytest.mark.parametrize("runtime", ["lockstep", "realtime"])
+def test_a_controller_that_dies_at_start_fails_the_run_at_once(tmp_path: Path,
+                                                               runtime: str) -> None:
+    """Not after the 30 s (lockstep) / 120 s (realtime) wait for its liveliness token."""
+    cmd = f"{sys.executable} -c \"print('controller: no msgpack here'); raise SystemExit(3)\""
+    t0 = time.monotonic()
+    with pytest.raises(RunFailed, match="status 3") as e:
+        run_scenario(small(2.0), runtime, tmp_path, controller_cmd=cmd)
+    assert "no msgpack here" in str(e.value)  # its log tail is in the message
+    assert time.monotonic() - t0 < 25.0
+
+
+def test_a_swapped_controller_gets_the_task_and_its_own_exit_status(tmp_path: Path) -> None:
+    """Run directly (no sh -c in between): SIGTERM reaches its handler, status 0 is its own."""
+    prog = tmp_path / "ctl.py"
+    env_out = tmp_path / "env.json"
+    prog.write_text(
+        "import json, os, signal, sys, time\n"
+        "import zenoh\n"
+        f"json.dump({{k: v for k, v in os.environ.items() if k.startswith('FORCEHIL_')}},"
+        f" open({str(env_out)!r}, 'w'))\n"
+        "cfg = zenoh.Config()\n"
+        "cfg.insert_json5('mode', json.dumps(os.environ['FORCEHIL_ZENOH_MODE']))\n"
+        "cfg.insert_json5('connect/endpoints', json.dumps("
+        "os.environ['FORCEHIL_ZENOH_CONNECT'].split(',')))\n"
+        "cfg.insert_json5('scouting/multicast/enabled', 'false')\n"
+        "s = zenoh.open(cfg)\n"
+        "tok = s.liveliness().declare_token("
+        "f\"forcehil/{os.environ['FORCEHIL_RIG']}/alive/controller\")\n"
+        "def bye(*_):\n"
+        "    tok.undeclare(); s.close(); sys.exit(0)\n"
+        "signal.signal(signal.SIGTERM, bye)\n"
+        "while True:\n    time.sleep(0.05)\n")
+    s = small(1.0)
+    # Realtime: the robot does not wait for this controller's (absent) commands.
+    m = run_scenario(s, "realtime", tmp_path, controller_cmd=f"{sys.executable} {prog}")
+    assert m["service_exit_codes"]["controller"] == 0
+    got = json.loads(env_out.read_text())
+    assert float(got["FORCEHIL_DESIRED_FORCE_N"]) == s.desired_force_N
+    assert tuple(map(float, got["FORCEHIL_NORMAL"].split(","))) == s.motion.normal
+    assert tuple(map(float, got["FORCEHIL_TANGENTIAL_VELOCITY_M_S"].split(","))) == \
+        s.motion.tangential_velocity_m_s
