@@ -50,7 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
         "recording.mcap, metrics.json, force.png and per-service logs to --out.",
     )
     p.add_argument("scenario", help="scenario file, or a name in configs/scenarios/")
-    p.add_argument("--runtime", choices=["realtime", "lockstep", "inprocess"], default="lockstep")
+    p.add_argument("--runtime", choices=["realtime", "lockstep", "inprocess"], default="lockstep",
+                   help="lockstep (default): simulated time, exact and deterministic; realtime: "
+                   "wall-clock deadlines; inprocess: all cores in one process, fastest")
     p.add_argument(
         "--controller",
         metavar="CMD",

@@ -12,12 +12,14 @@ import argparse
 import os
 import sys
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from services.config.scenario import Scenario, dump_scenario, load_scenario
 
-__all__ = ["RunFailed", "default_out_dir", "run_command", "run_scenario", "service_command"]
+__all__ = ["LATENESS_WARN_NS", "RunFailed", "default_out_dir", "realtime_timing_warnings",
+           "run_command", "run_scenario", "service_command"]
 
 
 class RunFailed(RuntimeError):
@@ -139,6 +141,25 @@ def run_scenario(
     )
 
 
+#: A realtime service whose timers fire later than this at p99 did not keep the
+#: configured timing (ns): one physics step of the default scenarios.
+LATENESS_WARN_NS = 1_000_000
+
+
+def realtime_timing_warnings(metrics: Mapping[str, Any],
+                             lateness_warn_ns: float = LATENESS_WARN_NS) -> list[str]:
+    """One line per realtime service whose timers ran late: p99 lateness above
+    ``lateness_warn_ns`` (each service's ServiceStats, ``service_period`` in metrics)."""
+    out = []
+    for name, v in sorted((metrics.get("service_period") or {}).items()):
+        p99 = v.get("lateness_p99_ns")
+        if isinstance(p99, (int, float)) and p99 > lateness_warn_ns:
+            mx = v.get("lateness_max_ns") or 0.0
+            out.append(f"{name}: timers late by {p99 / 1e6:.1f} ms at p99 (max {mx / 1e6:.1f} ms),"
+                       f" {v.get('overruns', 0):.0f} overruns")
+    return out
+
+
 def run_command(args: argparse.Namespace) -> int:
     overrides = list(args.set)
     if args.rig:
@@ -168,6 +189,14 @@ def run_command(args: argparse.Namespace) -> int:
         f"peak {num('peak_force_N')} N, rtf {num('rtf')}"
     )
     print(f"wrote {out}/recording.mcap, metrics.json, force.png")
+    if args.runtime == "realtime":
+        late = realtime_timing_warnings(m)
+        if late:
+            print("forcehil run: warning: realtime timing was not kept (more processes than "
+                  "free cores, or a slow core), so the run's periods and latencies are not "
+                  "the configured ones; --runtime lockstep gives them exactly:", file=sys.stderr)
+            for line in late:
+                print(f"    {line}", file=sys.stderr)
     return 0
 
 

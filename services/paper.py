@@ -562,7 +562,8 @@ def render_markdown(run: PaperRun) -> str:
         lines += ["", "Where we disagree, and why:", ""]
         lines += [f"- `{v.id}`: {v.why}" for v in why]
     if run.targets:
-        lines += ["", "## Issue 7 targets", "", "| case | pass | checks |", "|---|---|---|"]
+        lines += ["", "## Numeric targets (Groups 2-3)", "", "| case | pass | checks |",
+                  "|---|---|---|"]
         for t in run.targets:
             checks = ", ".join(f"{k}: {'ok' if ok else 'MISSED'}" for k, ok in t["checks"].items())
             lines.append(f"| {t['name']} | {'yes' if t['pass'] else 'no'} | {checks} |")

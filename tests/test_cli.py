@@ -66,3 +66,16 @@ def test_packages_import() -> None:
     res = subprocess.run([sys.executable, "-c", "import protocol, services"], timeout=60,
                          check=False)
     assert res.returncode == 0
+
+
+def test_realtime_timing_warnings_name_each_late_service() -> None:
+    from services.launcher import realtime_timing_warnings
+
+    m = {"service_period": {
+        "plant": {"lateness_p99_ns": 4.8e6, "lateness_max_ns": 11.9e6, "overruns": 1278.0},
+        "ft_sensor": {"lateness_p99_ns": 0.2e6, "lateness_max_ns": 0.9e6, "overruns": 0.0},
+        "controller": {"overruns": 0.0}}}
+    assert realtime_timing_warnings(m) == [
+        "plant: timers late by 4.8 ms at p99 (max 11.9 ms), 1278 overruns"]
+    assert realtime_timing_warnings(m, lateness_warn_ns=0.1e6)[0].startswith("ft_sensor: ")
+    assert realtime_timing_warnings({}) == []

@@ -52,12 +52,17 @@ class BisectResult:
 
     @property
     def bound(self) -> str:
-        """Human-readable statement of the result."""
+        """Human-readable statement of the result (no unit)."""
+        return self.stated()
+
+    def stated(self, unit: str = "") -> str:
+        """The result with ``unit`` after the numbers: ``> 500 ms (stable over ...)``."""
+        u = f" {unit}" if unit else ""
         if self.last_ok is None:
-            return f"< {self.lo:g} (unstable at the lowest value)"
+            return f"< {self.lo:g}{u} (unstable at the lowest value)"
         if self.first_bad is None:
-            return f"> {self.hi:g} (stable over the whole range)"
-        return f"in ({self.last_ok:g}, {self.first_bad:g}]"
+            return f"> {self.hi:g}{u} (stable over the whole range)"
+        return f"in ({self.last_ok:g}, {self.first_bad:g}]{u}"
 
 
 def _snap(x: float, quantum: float) -> float:

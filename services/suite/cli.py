@@ -67,8 +67,8 @@ def suite_command(args: argparse.Namespace) -> int:
         return EXIT_FAILED
     paths = write_report(result, out)
     cl, cp = result.critical_latency, result.critical_period
-    print(f"critical sensor-link latency: {cl.bound if cl else '-'} ms; "
-          f"critical sensor period: {cp.bound if cp else '-'} ms; {result.runs} runs")
+    print(f"critical sensor-link latency: {cl.stated('ms') if cl else '-'}; "
+          f"critical sensor period: {cp.stated('ms') if cp else '-'}; {result.runs} runs")
     for q in result.requirements:
         print(f"{'PASS' if q.passed else 'FAIL'} {q.requirement.text}")
         for f in q.failures:

@@ -82,7 +82,7 @@ def _crit_line(name: str, b: BisectResult | None, unit: str) -> str:
     if b is None:
         return f"- {name}: not searched"
     conv = "" if b.converged else " (not converged within the iteration bound)"
-    return (f"- {name}: {b.bound} {unit} — bisection over [{b.lo:g}, {b.hi:g}] {unit}, "
+    return (f"- {name}: {b.stated(unit)} — bisection over [{b.lo:g}, {b.hi:g}] {unit}, "
             f"resolution {b.resolution:g} {unit}, {len(b.probes)} runs{conv}")
 
 

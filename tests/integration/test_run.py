@@ -194,3 +194,32 @@ def test_a_swapped_controller_gets_the_task_and_its_own_exit_status(tmp_path: Pa
     assert tuple(map(float, got["FORCEHIL_NORMAL"].split(","))) == s.motion.normal
     assert tuple(map(float, got["FORCEHIL_TANGENTIAL_VELOCITY_M_S"].split(","))) == \
         s.motion.tangential_velocity_m_s
+
+
+def test_sigterm_to_the_launcher_stops_every_child(tmp_path: Path) -> None:
+    """`kill PID` / `timeout` clean up like Ctrl-C: children live in their own sessions."""
+    cmd = [sys.executable, "-m", "services.cli", "run", "default", "--runtime", "lockstep",
+           "--set", "plant=spring1d", "--duration", "120", "--out", str(tmp_path), "--quiet"]
+    launcher = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        kids: list[int] = []
+        deadline = time.monotonic() + 60
+        rec = tmp_path / "recording.mcap"
+        while time.monotonic() < deadline:  # readiness: the run is recording
+            time.sleep(0.2)
+            assert launcher.poll() is None, launcher.communicate()
+            kids = _children(launcher.pid)
+            if rec.exists() and rec.stat().st_size > 100_000 and len(kids) >= 2:
+                break
+        assert len(kids) >= 2, "the run never started recording"
+        launcher.send_signal(signal.SIGTERM)
+        _, err = launcher.communicate(timeout=60)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+            launcher.wait()
+    assert launcher.returncode == 130, err.decode()[-2000:]
+    assert "interrupted" in err.decode()
+    for pid in kids:  # each child (recorder, controller) has ended, not been orphaned
+        assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(
+            f"/proc/{pid}/status").read_text().lower(), _cmdline(pid)
