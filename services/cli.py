@@ -89,6 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runtime", choices=["lockstep", "inprocess"], default="lockstep")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", default="out/paper")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="shorten every case to S simulated seconds (a smoke run: the windows "
+                   "keep their fraction of the run, so the numbers are not the paper's)")
     p.add_argument(
         "--only",
         action="append",

@@ -79,3 +79,9 @@ def test_realtime_timing_warnings_name_each_late_service() -> None:
         "plant: timers late by 4.8 ms at p99 (max 11.9 ms), 1278 overruns"]
     assert realtime_timing_warnings(m, lateness_warn_ns=0.1e6)[0].startswith("ft_sensor: ")
     assert realtime_timing_warnings({}) == []
+
+
+def test_paper_takes_a_smoke_duration() -> None:
+    args = build_parser().parse_args(["paper", "--only", "group2_flat", "--duration", "2"])
+    assert args.duration == 2.0 and args.only == ["group2_flat"]
+    assert build_parser().parse_args(["paper"]).duration is None
