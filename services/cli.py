@@ -239,6 +239,9 @@ _SUPERVISING = ("run", "paper", "suite", "check-controller", "bench")
 
 
 def _interrupt(signum: int, frame: object) -> None:
+    # Once: a second SIGTERM must not cut the clean-up the first one started
+    # (stopping the children); SIGKILL still ends the launcher at once.
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise KeyboardInterrupt(f"signal {signum}")
 
 
