@@ -4,31 +4,48 @@ A command line with no shell syntax runs directly, so the signals the launcher s
 reach the user's program and its exit status is the program's own: a ``/bin/sh -c``
 that does not ``exec`` (dash) would take the SIGTERM itself and report -15 for a
 controller that exits cleanly. Anything with shell syntax (pipes, ``&&``, ``$VAR``,
-globs, ``VAR=value cmd``) still goes through ``/bin/sh -c``.
+globs, comments, ``VAR=value cmd``, a builtin such as ``exec`` or ``cd`` first) still
+goes through ``/bin/sh -c``.
 
 Every child gets its own session, so stopping it means its whole process group:
 SIGTERM, then up to ``grace_s`` for the group to empty (a handler that flushes
 a file gets its time), then SIGKILL for whatever is left.
+
+:class:`InterruptiblePool` is a process pool whose runs stop on :meth:`interrupt`
+(each run's own clean-up, via KeyboardInterrupt) and whose queued runs never start.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
+import multiprocessing
 import os
 import re
 import shlex
 import signal
 import subprocess
+import threading
 import time
-from collections.abc import Mapping
-from typing import IO, Any
+import weakref
+from collections.abc import Callable, Iterator, Mapping
+from concurrent.futures import Future, ProcessPoolExecutor
+from typing import IO, Any, TypeVar
 
-__all__ = ["command_argv", "group_alive", "interrupt_workers", "start_command", "stop_group"]
+__all__ = ["InterruptiblePool", "command_argv", "group_alive", "no_interrupts",
+           "start_command", "stop_group"]
+
+T = TypeVar("T")
 
 #: Characters that only mean something to a shell (expansion, globbing, quoting
-#: inside words, redirection, job control).
-_SHELL_CHARS = re.compile(r"[$`*?\[\]~{}|&;<>()\\\n]")
+#: inside words, redirection, job control, comments).
+_SHELL_CHARS = re.compile(r"[$`*?\[\]~{}|&;<>()\\#\n]")
 _ASSIGNMENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*=")
+#: A first word that is a shell builtin or keyword, not a program on PATH.
+_SHELL_WORDS = frozenset({
+    "exec", "cd", ".", "source", "time", "!", "ulimit", "umask", "export", "set",
+    "unset", "eval", "command", "builtin", "trap", "wait", "if", "for", "while",
+    "until", "case", "nohup"})
 
 
 def command_argv(cmd: str) -> list[str]:
@@ -40,7 +57,7 @@ def command_argv(cmd: str) -> list[str]:
             argv = shlex.split(cmd)
         except ValueError:
             argv = []
-        if argv and _ASSIGNMENT.match(argv[0]) is None:
+        if argv and _ASSIGNMENT.match(argv[0]) is None and argv[0] not in _SHELL_WORDS:
             return argv
     return ["/bin/sh", "-c", cmd]
 
@@ -49,37 +66,70 @@ def start_command(cmd: str, env: Mapping[str, str], log: IO[Any] | int
                   ) -> subprocess.Popen[bytes]:
     """Start ``cmd`` in its own session with output to ``log``.
 
-    Raises ``FileNotFoundError`` / ``PermissionError`` with the program named when
-    a directly run program cannot be executed.
+    Raises ``OSError`` (``FileNotFoundError``, ``PermissionError``, ...) naming the
+    program when a directly run program cannot be executed. A script without a
+    ``#!`` line is handed to ``/bin/sh``, as a shell would.
     """
     argv = command_argv(cmd)
-    try:
-        return subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log,
-                                stderr=subprocess.STDOUT, env=dict(env),
-                                start_new_session=True)
-    except (FileNotFoundError, PermissionError) as exc:
-        raise type(exc)(f"cannot run {argv[0]!r} (from {cmd!r}): {exc.strerror}") from None
+    for attempt in (argv, ["/bin/sh", "-c", cmd]):
+        try:
+            return subprocess.Popen(attempt, stdin=subprocess.DEVNULL, stdout=log,
+                                    stderr=subprocess.STDOUT, env=dict(env),
+                                    start_new_session=True)
+        except OSError as exc:
+            if exc.errno == errno.ENOEXEC and attempt is argv:
+                continue
+            raise type(exc)(exc.errno, f"cannot run {attempt[0]!r} (from {cmd!r}): "
+                                       f"{exc.strerror}") from None
+    raise AssertionError("unreachable")
+
+
+def _group_members(pgid: int) -> Iterator[str]:
+    """The state letter of each process of group ``pgid`` (from /proc)."""
+    for entry in os.scandir("/proc"):
+        if not entry.name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry.name}/stat", "rb") as f:
+                stat = f.read().decode(errors="replace")
+        except OSError:
+            continue
+        # pid (comm) state ppid pgrp ...: comm may hold spaces and parentheses.
+        fields = stat[stat.rfind(")") + 2:].split()
+        if len(fields) >= 3 and fields[2] == str(pgid):
+            yield fields[0]
 
 
 def group_alive(pgid: int) -> bool:
-    """True while any process of group ``pgid`` exists (zombies included)."""
+    """True while a process of group ``pgid`` runs; zombies (nobody reaped them,
+    e.g. under a PID 1 that does not reap) do not count."""
     try:
         os.killpg(pgid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
         return True
-    return True
+    if not os.path.isdir("/proc"):
+        return True
+    return any(state != "Z" for state in _group_members(pgid))
+
+
+#: Popen objects whose group was seen empty: never signalled again, since the
+#: group id may have been reused by an unrelated process by then.
+_GONE: weakref.WeakSet[subprocess.Popen[bytes]] = weakref.WeakSet()
 
 
 def stop_group(p: subprocess.Popen[bytes], grace_s: float, *, terminate: bool = True) -> None:
     """SIGTERM ``p``'s process group, give it ``grace_s`` to end, then SIGKILL the rest.
 
-    terminate=False: the caller has already sent the SIGTERM (one signal only: a
-    second one would interrupt the program's handler).
+    The group is signalled even when its leader has exited (``prog &`` in a shell
+    command). terminate=False: the caller has already sent the SIGTERM (one signal
+    only: a second one would interrupt the program's handler).
     """
+    if p in _GONE:
+        return
     pgid = p.pid
-    if terminate and p.poll() is None:
+    if terminate and (p.poll() is None or group_alive(pgid)):
         with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(pgid, signal.SIGTERM)
     deadline = time.monotonic() + grace_s
@@ -89,20 +139,75 @@ def stop_group(p: subprocess.Popen[bytes], grace_s: float, *, terminate: bool = 
     # still be finishing their SIGTERM handlers in the group.
     while group_alive(pgid) and time.monotonic() < deadline:
         time.sleep(0.02)
-    with contextlib.suppress(ProcessLookupError, PermissionError):
-        os.killpg(pgid, signal.SIGKILL)
+    if p.poll() is None or group_alive(pgid):
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(pgid, signal.SIGKILL)
     if p.poll() is None:
         p.wait(timeout=5.0)
+    _GONE.add(p)
 
 
-def interrupt_workers(pool: Any) -> None:
-    """SIGINT every worker process of a ``concurrent.futures.ProcessPoolExecutor``.
+@contextlib.contextmanager
+def no_interrupts() -> Iterator[None]:
+    """SIGINT and SIGTERM ignored for the block (in the main thread; elsewhere a
+    no-op): a clean-up that stops children must not itself be cut short."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
-    A worker's run then stops its own children (KeyboardInterrupt is how
-    ``run_scenario`` is told to clean up) instead of running to its end or being
-    orphaned when the launcher is interrupted or sent SIGTERM.
+
+# -- a pool whose runs can be interrupted ---------------------------------------------
+
+_ABORT: Any = None
+
+
+def _worker_init(abort: Any) -> None:
+    global _ABORT
+    _ABORT = abort
+    # Idle, a worker ignores SIGINT (a terminal's Ctrl-C, or interrupt()): dying in
+    # the pool's queue would break the pool and get the busy workers SIGTERMed.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_task(fn: Callable[..., T], args: tuple[Any, ...], kwargs: dict[str, Any]) -> T:
+    if _ABORT is not None and _ABORT.is_set():
+        raise InterruptedError("the pool was interrupted before this run started")
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        return fn(*args, **kwargs)
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class InterruptiblePool:
+    """A ``ProcessPoolExecutor`` that can stop its runs.
+
+    :meth:`interrupt` sets a shared flag (queued runs, even those already handed to
+    a worker, do not start) and sends SIGINT to the workers: a run in progress gets
+    KeyboardInterrupt, which is how ``run_scenario`` is told to stop its children.
     """
-    for proc in list((getattr(pool, "_processes", None) or {}).values()):
-        with contextlib.suppress(ProcessLookupError, PermissionError, AttributeError):
-            if proc.is_alive():
-                os.kill(proc.pid, signal.SIGINT)
+
+    def __init__(self, max_workers: int, mp_context: Any = None) -> None:
+        ctx = mp_context if mp_context is not None else multiprocessing.get_context()
+        self._abort = ctx.Event()
+        self._pool = ProcessPoolExecutor(max_workers=max_workers, mp_context=ctx,
+                                         initializer=_worker_init, initargs=(self._abort,))
+
+    def submit(self, fn: Callable[..., T], /, *args: Any, **kwargs: Any) -> Future[T]:
+        return self._pool.submit(_run_task, fn, args, kwargs)
+
+    def interrupt(self) -> None:
+        self._abort.set()
+        for proc in list((getattr(self._pool, "_processes", None) or {}).values()):
+            with contextlib.suppress(ProcessLookupError, PermissionError, AttributeError):
+                if proc.is_alive():
+                    os.kill(proc.pid, signal.SIGINT)
+
+    def shutdown(self, *, wait: bool = True, cancel_futures: bool = False) -> None:
+        self._pool.shutdown(wait=wait, cancel_futures=cancel_futures)

@@ -238,10 +238,14 @@ def _command(name: str) -> Callable[[argparse.Namespace], int]:
 _SUPERVISING = ("run", "paper", "suite", "check-controller", "bench")
 
 
+_signalled: list[int] = []
+
+
 def _interrupt(signum: int, frame: object) -> None:
     # Once: a second SIGTERM must not cut the clean-up the first one started
     # (stopping the children); SIGKILL still ends the launcher at once.
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    _signalled.append(signum)
     raise KeyboardInterrupt(f"signal {signum}")
 
 
@@ -264,7 +268,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_CONFIG
     except KeyboardInterrupt:
         print("forcehil: interrupted", file=sys.stderr)
-        return 130
+        # 128 + the signal, as a shell reports it: 130 for Ctrl-C, 143 for SIGTERM.
+        return 128 + (_signalled[0] if _signalled else signal.SIGINT)
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from services.child import interrupt_workers
+from services.child import InterruptiblePool
 from services.config.scenario import Scenario, config_dir, load_scenario
 
 __all__ = [
@@ -451,14 +451,14 @@ def run_paper(names: Sequence[str], *, runtime: str, jobs: int, out: Path | str,
         for n in names:
             results[n] = _run_one(scenarios[n], runtime, str(out))
     else:
-        pool = concurrent.futures.ProcessPoolExecutor(max_workers=jobs)
+        pool = InterruptiblePool(jobs)
         try:
             futs = {pool.submit(_run_one, scenarios[n], runtime, str(out)): n for n in names}
             for fut in concurrent.futures.as_completed(futs):
                 r = fut.result()
                 results[r["name"]] = r
         except BaseException:
-            interrupt_workers(pool)
+            pool.interrupt()
             pool.shutdown(wait=True, cancel_futures=True)
             raise
         pool.shutdown(wait=True)

@@ -42,7 +42,7 @@ from protocol import (
     encode,
     key,
 )
-from services.child import command_argv, stop_group
+from services.child import command_argv, group_alive, no_interrupts, stop_group
 from services.config.scenario import Scenario, load_scenario
 
 __all__ = [
@@ -448,7 +448,8 @@ def _wait_alive_or_dead(watcher: Any, names: Sequence[str], procs: list[ServiceP
             return True
         alive = watcher.alive()
         for p in watched:
-            if not p.alive() and p.name not in alive:
+            # The leader gone and nothing left in its group (`ctl &` leaves a member).
+            if not p.alive() and p.name not in alive and not group_alive(p.popen.pid):
                 raise RunFailed(f"{p.name} exited with status {p.popen.returncode} before "
                                 f"declaring its liveliness token:\n{p.tail()}")
         if time.monotonic() >= deadline:
@@ -457,16 +458,17 @@ def _wait_alive_or_dead(watcher: Any, names: Sequence[str], procs: list[ServiceP
 
 def _stop_all(procs: list[ServiceProcess], grace_s: float = 5.0) -> None:
     """SIGTERM every still-running child's process group, then SIGKILL after ``grace_s``."""
-    for p in procs:
-        if p.alive():
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.killpg(p.popen.pid, signal.SIGTERM)
-    deadline = time.monotonic() + grace_s
-    for p in procs:
-        # One deadline for all: each group (a user's shell command may leave
-        # grandchildren finishing their SIGTERM handlers) gets what is left of it.
-        stop_group(p.popen, max(0.0, deadline - time.monotonic()), terminate=False)
-        p.log.close()
+    with no_interrupts():  # a Ctrl-C or SIGTERM now would leave groups running
+        for p in procs:
+            if p.alive() or group_alive(p.popen.pid):
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.killpg(p.popen.pid, signal.SIGTERM)
+        deadline = time.monotonic() + grace_s
+        for p in procs:
+            # One deadline for all: each group (a user's shell command may leave
+            # grandchildren finishing their SIGTERM handlers) gets what is left of it.
+            stop_group(p.popen, max(0.0, deadline - time.monotonic()), terminate=False)
+            p.log.close()
 
 
 class _Progress:
@@ -617,7 +619,7 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
                     try:
                         procs.append(_spawn("controller", command_argv(controller_cmd),
                                             logs, cenv))
-                    except (FileNotFoundError, PermissionError) as exc:
+                    except OSError as exc:
                         raise RunFailed(f"controller: {exc}") from None
 
                 def check_children() -> None:

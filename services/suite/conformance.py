@@ -250,7 +250,7 @@ def check_controller(
             def start_and_wait(tag: str) -> bool:
                 try:
                     p = _start(cmd, env, log)
-                except (FileNotFoundError, PermissionError) as exc:
+                except OSError as exc:
                     report.add(f"subscribes ({tag})", False, str(exc))
                     return False
                 procs.append(p)

@@ -17,13 +17,13 @@ import shutil
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from services.child import interrupt_workers
+from services.child import InterruptiblePool
 from services.suite.criterion import DEFAULT_CRITERION, StabilityCriterion
 
 __all__ = [
@@ -319,7 +319,7 @@ class Runner:
         self._dump = dump_scenario
         self.base = load_scenario(scenario, list(self.base_overrides), duration_s=duration_s)
         self._futures: dict[str, Future[PointResult]] = {}
-        self._pool: ProcessPoolExecutor | None = None
+        self._pool: InterruptiblePool | None = None
         # The two bisections submit from their own threads.
         self._lock = threading.Lock()
         self.runs = 0
@@ -330,15 +330,15 @@ class Runner:
 
     def __enter__(self) -> Runner:
         # spawn, not fork: workers must not inherit a PyBullet client or Zenoh threads.
-        self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=get_context("spawn"))
+        self._pool = InterruptiblePool(self.jobs, mp_context=get_context("spawn"))
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
         if self._pool is not None:
             if exc_type is not None:
                 # Interrupted or failed: stop the runs in flight too (each stops its
-                # own children), not only the queued ones.
-                interrupt_workers(self._pool)
+                # own children), and start none of the queued ones.
+                self._pool.interrupt()
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
 

@@ -218,7 +218,7 @@ def test_sigterm_to_the_launcher_stops_every_child(tmp_path: Path) -> None:
         if launcher.poll() is None:
             launcher.kill()
             launcher.wait()
-    assert launcher.returncode == 130, err.decode()[-2000:]
+    assert launcher.returncode == 143, err.decode()[-2000:]  # 128 + SIGTERM
     assert "interrupted" in err.decode()
     for pid in kids:  # each child (recorder, controller) has ended, not been orphaned
         assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+import signal
 import subprocess
 import sys
 import time
@@ -9,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from services.child import command_argv, group_alive, start_command, stop_group
+from services.child import InterruptiblePool, command_argv, group_alive, start_command, stop_group
 
 # A program that takes 0.3 s to finish its SIGTERM handler, then writes ``path``.
 _HANDLER = (
@@ -30,7 +33,8 @@ def test_plain_commands_run_without_a_shell() -> None:
         "python3", "my_controller.py", "--gain", "2"]
     assert command_argv("python 'my file.py'") == ["python", "my file.py"]
     for shelly in ("cd /tmp && python x.py", "FOO=1 python x.py", "python $HOME/x.py",
-                   "python x.py | tee log", "python *.py", "python x.py; echo done"):
+                   "python x.py | tee log", "python *.py", "python x.py; echo done",
+                   "exec python x.py", "cd /tmp", "python x.py # a note"):
         assert command_argv(shelly) == ["/bin/sh", "-c", shelly], shelly
     with pytest.raises(ValueError, match="empty"):
         command_argv("   ")
@@ -77,3 +81,55 @@ def test_stop_kills_what_ignores_sigterm(tmp_path: Path) -> None:
 def test_a_missing_program_is_named() -> None:
     with pytest.raises(FileNotFoundError, match="no-such-controller-xyz"):
         start_command("no-such-controller-xyz --flag", {}, subprocess.DEVNULL)
+
+
+def test_a_script_without_shebang_runs_through_sh(tmp_path: Path) -> None:
+    script = tmp_path / "ctl"
+    out = tmp_path / "ran"
+    script.write_text(f"echo ok > {out}\n")
+    script.chmod(0o755)
+    p = start_command(str(script), {"PATH": "/usr/bin:/bin"}, subprocess.DEVNULL)
+    assert p.wait(timeout=10) == 0
+    assert out.read_text().strip() == "ok"
+
+
+def _task(path: str, seconds: float) -> str:
+    Path(path + ".started").write_text("x")
+    try:
+        time.sleep(seconds)
+    except KeyboardInterrupt:
+        Path(path + ".interrupted").write_text("x")  # a run's own clean-up happens
+        raise
+    return "done"
+
+
+def test_interrupting_a_pool_stops_the_run_and_starts_no_queued_one(tmp_path: Path) -> None:
+    pool = InterruptiblePool(1, mp_context=multiprocessing.get_context("fork"))
+    a, b = str(tmp_path / "a"), str(tmp_path / "b")
+    try:
+        fa = pool.submit(_task, a, 30.0)
+        fb = pool.submit(_task, b, 0.0)  # queued behind a (maybe already in the worker's queue)
+        _wait_file(Path(a + ".started"))
+        t0 = time.monotonic()
+        pool.interrupt()
+        with pytest.raises(KeyboardInterrupt):
+            fa.result(timeout=20)
+        with pytest.raises(InterruptedError):
+            fb.result(timeout=20)
+        assert time.monotonic() - t0 < 10.0
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    assert Path(a + ".interrupted").exists() and not Path(b + ".started").exists()
+
+
+def test_an_idle_worker_ignores_sigint(tmp_path: Path) -> None:
+    """A worker waiting for work must not die of a Ctrl-C (that breaks the pool)."""
+    pool = InterruptiblePool(2, mp_context=multiprocessing.get_context("fork"))
+    try:
+        assert pool.submit(_task, str(tmp_path / "x"), 0.0).result(timeout=20) == "done"
+        for proc in list(pool._pool._processes.values()):
+            os.kill(proc.pid, signal.SIGINT)
+        time.sleep(0.3)
+        assert pool.submit(_task, str(tmp_path / "y"), 0.0).result(timeout=20) == "done"
+    finally:
+        pool.shutdown(wait=True)
