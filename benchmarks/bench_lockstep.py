@@ -58,7 +58,7 @@ def _worker(case: str, seconds: float, out: str, mode: str = "hosted") -> dict[s
     import time
 
     from services.config.scenario import load_scenario
-    from services.launcher import run_scenario
+    from services.launch import run_scenario
     from services.recorder.mcap_writer import read_recording
     from services.runtime import inprocess as ip
     from services.runtime import lockstep as ls

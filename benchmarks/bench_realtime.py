@@ -4,7 +4,7 @@ For each profile (the Xmate7Pro one: plant 1 kHz, sensor 4 ms, robot 1 ms; and t
 UR5 default: sensor 50 ms, robot 8 ms) and each configured link delay (1 ms, the
 one-step floor: the loader rejects 0, nothing on a network is instantaneous; 5 ms and
 50 ms; on all three links at once), one
-``forcehil run --runtime realtime`` (``services.launcher.run_scenario``) is made and
+``forcehil run --runtime realtime`` (``services.launch.run_scenario``) is made and
 its recording analysed. Printed, per run:
 
 * per service (its last ``ServiceStats``, cumulative over the run): timer lateness
@@ -175,7 +175,7 @@ def analyse_recording(path: Path, s: Scenario, *, skip_s: float = 0.5) -> RunFid
 
 def run_case(profile: str, delay_ms: float, duration_s: float, out: Path) -> RunFidelity:
     """One realtime run of ``profile`` with every link at ``delay_ms``; analysed."""
-    from services.launcher import RunFailed, run_scenario
+    from services.launch import RunFailed, run_scenario
 
     s = load_profile(profile, [*delay_overrides(delay_ms),
                                f"rig=rt{os.getpid()}{profile}{int(delay_ms)}"],

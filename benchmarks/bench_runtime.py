@@ -15,18 +15,17 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.join(HERE, "..", "tests", "runtime"))
+sys.path.insert(0, os.path.join(HERE, ".."))
 
-from rig import ENV, run_lockstep_rig, toy_kwargs  # noqa: E402
-from toycores import MS, ToyPlant, toy_set  # noqa: E402
-
-from services.runtime.harness import Recorder, host_command, start_hosts  # noqa: E402
 from services.runtime.inprocess import run_inprocess  # noqa: E402
 from services.runtime.zenoh_session import (  # noqa: E402
     ZenohOptions,
     free_tcp_endpoint,
     open_session,
 )
+from tests.support.harness import Recorder, host_command, start_hosts  # noqa: E402
+from tests.support.toy_rig import ENV, run_lockstep_rig, toy_kwargs  # noqa: E402
+from tests.support.toycores import MS, ToyPlant, toy_set  # noqa: E402
 
 __all__ = ["main"]
 
@@ -57,7 +56,7 @@ def realtime(sim_s: float, i: int) -> dict[str, dict[str, float]]:
     rig = f"benchrt{os.getpid()}_{i}"
     ep = free_tcp_endpoint()
     t0 = time.monotonic_ns() + 1_500 * MS
-    cmds = {c.name: host_command("toycores:make",
+    cmds = {c.name: host_command("tests.support.toycores:make",
                                  {"service": c.name, **toy_kwargs(c.name, 8, 50)}, rig,
                                  "realtime",
                                  ZenohOptions(connect=(ep,), listen=(free_tcp_endpoint(),)),

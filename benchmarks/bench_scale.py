@@ -39,7 +39,7 @@ import zenoh
 
 from protocol import ClockTick, DecodeError, decode
 from services.config.scenario import dump_scenario, load_scenario
-from services.runtime.lockstep import MASTER_NAME
+from services.runtime.participants import MASTER_NAME
 from services.runtime.zenoh_session import ZenohOptions, free_tcp_endpoint, open_session
 
 __all__ = ["ScaleResult", "format_tables", "main", "run", "run_case"]
@@ -119,7 +119,8 @@ def run_case(runtime: str, plant: str, n_rigs: int, duration_s: float, base: Pat
             for r in rigs:
                 f = _scenario_file(plant, r, duration_s, case)
                 log = (case / f"{r}.log").open("wb")
-                cmd = [sys.executable, "-m", "services.cli", "run", str(f), "--runtime", runtime,
+                cmd = [sys.executable, "-m", "services.apps.cli", "run", str(f),
+                       "--runtime", runtime,
                        "--out", str(case / r), "--quiet", "--connect", hub,
                        "--listen", free_tcp_endpoint()]
                 # Own process group: on failure the whole run (its services too) is ended.

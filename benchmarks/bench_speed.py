@@ -45,7 +45,7 @@ from services.assembly import build_cores, build_plant
 from services.config.scenario import Scenario, load_scenario
 from services.config.typed import ConfigError
 from services.plant.base import Plant
-from services.recorder.core import RecorderSink
+from services.recorder.outputs import RecorderSink
 from services.runtime.inprocess import run_inprocess
 
 __all__ = ["main"]
@@ -115,7 +115,7 @@ def _inprocess(s: Scenario, record: bool, tmp: Path) -> float:
 
 
 def _run_scenario(s: Scenario, tmp: Path) -> float:
-    from services.launcher import run_scenario
+    from services.launch import run_scenario
 
     t0 = time.perf_counter()
     run_scenario(s, "inprocess", tmp / "run")

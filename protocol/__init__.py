@@ -17,7 +17,18 @@ from protocol.errors import (
     WrongMessageType,
     WrongType,
 )
-from protocol.keys import PREFIX, TOPIC_TYPES, Topic, key, liveliness_key, validate_rig
+from protocol.keys import (
+    PREFIX,
+    RECORDER_COUNTS,
+    TOPIC_TYPES,
+    Topic,
+    key,
+    liveliness_key,
+    liveliness_prefix,
+    rig_key,
+    rig_prefix,
+    validate_rig,
+)
 from protocol.messages import (
     MESSAGE_TYPES,
     PROTOCOL_VERSION,
@@ -39,6 +50,7 @@ __all__ = [
     "MESSAGE_TYPES",
     "PREFIX",
     "PROTOCOL_VERSION",
+    "RECORDER_COUNTS",
     "ROBOT_MODES",
     "TOPIC_TYPES",
     "ClockTick",
@@ -67,5 +79,8 @@ __all__ = [
     "encode",
     "key",
     "liveliness_key",
+    "liveliness_prefix",
+    "rig_key",
+    "rig_prefix",
     "validate_rig",
 ]

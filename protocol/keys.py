@@ -22,7 +22,18 @@ from protocol.messages import (
     WrenchSample,
 )
 
-__all__ = ["PREFIX", "TOPIC_TYPES", "Topic", "key", "liveliness_key", "validate_rig"]
+__all__ = [
+    "PREFIX",
+    "RECORDER_COUNTS",
+    "TOPIC_TYPES",
+    "Topic",
+    "key",
+    "liveliness_key",
+    "liveliness_prefix",
+    "rig_key",
+    "rig_prefix",
+    "validate_rig",
+]
 
 PREFIX = "forcehil"
 _RIG = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
@@ -69,7 +80,27 @@ def key(rig: str, topic: Topic, *suffix: str) -> str:
     return "/".join(parts)
 
 
+def rig_prefix(rig: str) -> str:
+    """``forcehil/<rig>/``: what every key of the rig starts with."""
+    return f"{PREFIX}/{validate_rig(rig)}/"
+
+
+def rig_key(rig: str, relative: str) -> str:
+    """``forcehil/<rig>/<relative>`` for a rig-relative key that is not a :class:`Topic`
+    (``"**"`` for everything, :data:`RECORDER_COUNTS`)."""
+    return rig_prefix(rig) + relative
+
+
+#: The recorder's queryable (rig-relative): replies a MessagePack map
+#: ``{"counts": {key: n}, "invalid": {key: n}, "alive": [service, ...]}``.
+RECORDER_COUNTS = "recorder/counts"
+
+
+def liveliness_prefix(rig: str) -> str:
+    """``forcehil/<rig>/alive/``: the liveliness tokens of the rig's services."""
+    return rig_key(rig, "alive/")
+
+
 def liveliness_key(rig: str, service: str) -> str:
     """Liveliness token of one service: ``forcehil/<rig>/alive/<service>``."""
-    validate_rig(rig)
-    return f"{PREFIX}/{rig}/alive/{service}"
+    return liveliness_prefix(rig) + service

@@ -11,7 +11,7 @@ import dataclasses
 
 from services.config.scenario import Scenario, load_scenario, rng_for
 from services.controller.core import ControllerCore
-from services.core import ServiceCore
+from services.core import CORE_NAMES, ServiceCore
 from services.ft_sensor.core import FtSensorCore
 from services.plant.base import Plant
 from services.plant.core import PlantCore
@@ -24,8 +24,6 @@ from services.robot_server.kinematics import (
 
 __all__ = ["CORE_NAMES", "build_core", "build_cores", "build_plant", "core_factory"]
 
-#: Services with a core (the recorder and the lockstep clock are runtime parts).
-CORE_NAMES: tuple[str, ...] = ("plant", "ft_sensor", "robot_server", "controller")
 
 
 def build_plant(s: Scenario) -> Plant:

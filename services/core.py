@@ -20,10 +20,18 @@ from dataclasses import dataclass
 
 from protocol import DecodeError, Event, Message, Topic
 
-__all__ = ["SERVICE_ORDER", "Outbound", "ServiceCore"]
+__all__ = ["CORE_NAMES", "DEFAULT_MAX_PASSES", "EMULATOR_CORES", "SERVICE_ORDER", "Outbound",
+           "ServiceCore"]
 
 #: Deterministic order of services handling events at the same instant.
 SERVICE_ORDER: tuple[str, ...] = ("plant", "ft_sensor", "robot_server", "controller", "recorder")
+#: The services that are cores (the recorder is a runtime part, not a core).
+CORE_NAMES: tuple[str, ...] = SERVICE_ORDER[:4]
+#: The emulated hardware: what a lockstep run hosts beside its clock master.
+EMULATOR_CORES: tuple[str, ...] = CORE_NAMES[:3]
+#: Same-instant passes after which a runtime reports a cascade (cores that keep
+#: re-activating each other) instead of looping on.
+DEFAULT_MAX_PASSES = 64
 
 #: At most one ``rejected_message`` event per topic per this many ns.
 REJECT_EVENT_INTERVAL_NS = 1_000_000_000

@@ -8,13 +8,13 @@ from pathlib import Path
 
 import pytest
 
-from services.cli import build_parser, main
+from services.apps.cli import build_parser, main
 
 SUBCOMMANDS = ["run", "validate", "paper", "suite", "check-controller", "bench", "service"]
 
 
 def forcehil(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "services.apps.cli", *args], capture_output=True,
                           text=True, timeout=120, check=False)
 
 
@@ -69,7 +69,7 @@ def test_packages_import() -> None:
 
 
 def test_realtime_timing_warnings_name_each_late_service() -> None:
-    from services.launcher import realtime_timing_warnings
+    from services.launch.run import realtime_timing_warnings
 
     m = {"service_period": {
         "plant": {"lateness_p99_ns": 4.8e6, "lateness_max_ns": 11.9e6, "overruns": 1278.0},

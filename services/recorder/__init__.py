@@ -4,7 +4,6 @@
 recorder service starts without paying for matplotlib.
 """
 
-from services.recorder.core import RecorderSink, RunOutputs, subscription_key, write_outputs
 from services.recorder.mcap_writer import McapRecorder, RecordedMessage, Recording, read_recording
 from services.recorder.metrics import (
     compute_metrics,
@@ -12,6 +11,7 @@ from services.recorder.metrics import (
     pressing_force,
     write_metrics,
 )
+from services.recorder.outputs import RecorderSink, RunOutputs, subscription_key, write_outputs
 
 __all__ = [
     "McapRecorder",

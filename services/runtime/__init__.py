@@ -1,8 +1,11 @@
 """Runtimes that drive service cores: in-process (the reference), lockstep, realtime.
 
-See ``docs/runtimes.md``. Zenoh is configured only in :mod:`.zenoh_session`.
+See ``docs/runtimes.md``. Zenoh is configured only in :mod:`.zenoh_session`;
+:mod:`.host` is what the two networked hosts share, :mod:`.service` the child
+side of ``forcehil service NAME``.
 """
 
+from services.runtime.host import HostError, HostOptions, ServiceHost
 from services.runtime.inprocess import (
     CascadeError,
     InprocessSummary,
@@ -10,21 +13,15 @@ from services.runtime.inprocess import (
     RuntimeContractError,
     run_inprocess,
 )
-from services.runtime.lockstep import (
-    ClockMaster,
-    LockstepError,
-    LockstepSummary,
-    ParticipantSpec,
-    spec_of,
-)
-from services.runtime.service_host import HostError, HostOptions, ServiceHost
+from services.runtime.lockstep import ClockMaster, LockstepSummary
+from services.runtime.lockstep_host import LocalHost, LockstepHost, local_hosts
+from services.runtime.participants import LockstepError, ParticipantSpec, spec_of
+from services.runtime.realtime import RealtimeHost
 from services.runtime.zenoh_session import (
     LivelinessWatcher,
     ZenohOptions,
-    add_zenoh_args,
     announce,
     free_tcp_endpoint,
-    from_args,
     from_env,
     open_session,
 )
@@ -36,18 +33,20 @@ __all__ = [
     "HostOptions",
     "InprocessSummary",
     "LivelinessWatcher",
+    "LocalHost",
     "LockstepContractError",
     "LockstepError",
+    "LockstepHost",
     "LockstepSummary",
     "ParticipantSpec",
+    "RealtimeHost",
     "RuntimeContractError",
     "ServiceHost",
     "ZenohOptions",
-    "add_zenoh_args",
     "announce",
     "free_tcp_endpoint",
-    "from_args",
     "from_env",
+    "local_hosts",
     "open_session",
     "run_inprocess",
     "spec_of",

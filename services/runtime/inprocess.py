@@ -33,7 +33,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from protocol import Message, Topic, encode, key
-from services.core import SERVICE_ORDER, Outbound, ServiceCore
+from services.core import DEFAULT_MAX_PASSES, SERVICE_ORDER, Outbound, ServiceCore
 
 __all__ = [
     "CascadeError",
@@ -48,7 +48,6 @@ __all__ = [
 #: ``sink(key, message, encoded_bytes)``: receives every published message.
 Sink = Callable[[str, Message, bytes], None]
 
-DEFAULT_MAX_PASSES = 64
 
 
 class RuntimeContractError(RuntimeError):

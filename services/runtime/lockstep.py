@@ -18,136 +18,32 @@ per dependency level, not two per participant.
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 import threading
 import time
-from abc import ABC, abstractmethod
 from collections.abc import Generator, Sequence
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any
 
 import zenoh
 
 from protocol import ClockTick, Event, StepDone, Topic, decode, encode, key, validate_rig
-from services.core import SERVICE_ORDER, ServiceCore
-from services.runtime.zenoh_session import (
-    LivelinessWatcher,
-    add_zenoh_args,
-    announce,
-    from_args,
-    open_session,
+from services.core import DEFAULT_MAX_PASSES, SERVICE_ORDER
+from services.runtime.participants import (
+    DEFAULT_ROUND_TIMEOUT_S,
+    DEFAULT_START_TIMEOUT_S,
+    MASTER_NAME,
+    PASSIVE_PREFIX,
+    InProcessParticipant,
+    LocalDone,
+    LockstepError,
+    ParticipantSpec,
 )
+from services.runtime.zenoh_session import LivelinessWatcher, announce
 
-__all__ = [
-    "MASTER_NAME",
-    "PASSIVE_PREFIX",
-    "ClockMaster",
-    "InProcessParticipant",
-    "LocalDone",
-    "LockstepError",
-    "LockstepSummary",
-    "ParticipantSpec",
-    "main",
-    "spec_of",
-]
-
-#: Liveliness / source name of the clock master.
-MASTER_NAME = "clock_master"
-DEFAULT_ROUND_TIMEOUT_S = 10.0
-DEFAULT_START_TIMEOUT_S = 30.0
-DEFAULT_MAX_PASSES = 64
-#: Round-0 ``StepDone.published`` keys ``PASSIVE_PREFIX + topic`` carry the core's
-#: ``passive_inputs`` (value 0); they are not topics.
-PASSIVE_PREFIX = "~passive:"
-
+__all__ = ["ClockMaster", "LockstepSummary"]
 
 #: What :meth:`ClockMaster._plan` yields (round, names, timeout, t) and is sent (dones).
 _Steps = Generator[tuple[int, Sequence[str], float, int], dict[str, StepDone], None]
-
-
-class LockstepError(RuntimeError):
-    """The lockstep run failed (timeout, participant lost, contract broken)."""
-
-
-@dataclass(frozen=True)
-class ParticipantSpec:
-    """What the master must know of a participant: its place in the topic graph.
-
-    outputs: topics it may publish that another participant consumes; the master
-        uses them to tick consumers in the same pass. Publishing a consumed
-        topic not declared here fails the run.
-    passive: inputs that never activate it (``ServiceCore.passive_inputs``); it
-        handles them the next time it is active. A host also reports its core's
-        own declaration in round 0 (``PASSIVE_PREFIX`` keys of its StepDone),
-        which the master uses when the spec leaves ``passive`` empty.
-    """
-
-    name: str
-    inputs: tuple[Topic, ...]
-    outputs: tuple[Topic, ...]
-    lazy: bool = False
-    passive: tuple[Topic, ...] = ()
-
-    def __post_init__(self) -> None:
-        if self.name not in SERVICE_ORDER:
-            raise ValueError(f"name: {self.name!r} is not in SERVICE_ORDER {list(SERVICE_ORDER)}")
-
-    def to_json(self) -> dict[str, Any]:
-        return {"name": self.name, "inputs": [t.value for t in self.inputs],
-                "outputs": [t.value for t in self.outputs], "lazy": self.lazy,
-                "passive": [t.value for t in self.passive]}
-
-    @classmethod
-    def from_json(cls, d: dict[str, Any]) -> ParticipantSpec:
-        return cls(d["name"], tuple(Topic(t) for t in d.get("inputs", ())),
-                   tuple(Topic(t) for t in d.get("outputs", ())), bool(d.get("lazy", False)),
-                   tuple(Topic(t) for t in d.get("passive", ())))
-
-
-def spec_of(core: ServiceCore | type[ServiceCore]) -> ParticipantSpec:
-    """The spec of ``core`` (an instance or a class): its ``outputs`` and ``passive_inputs``."""
-    outputs = tuple(Topic(t) for t in getattr(core, "outputs", ()))
-    passive = tuple(Topic(t) for t in getattr(core, "passive_inputs", ()))
-    return ParticipantSpec(core.name, tuple(Topic(t) for t in core.inputs), outputs, core.lazy,
-                           passive)
-
-
-class LocalDone(NamedTuple):
-    """What an in-process participant reports after a round: a ``StepDone``'s content
-    (``next_wakeup_ns`` -1 for none; ``published``: topic -> last seq), unvalidated."""
-
-    next_wakeup_ns: int
-    published: dict[str, int]
-
-
-class InProcessParticipant(ABC):
-    """A participant the master drives by plain calls in its own process: no hop.
-
-    Hosting the emulated hardware (plant, sensor, robot server) beside the master
-    leaves Zenoh hops only where a remote participant (the controller) takes part:
-    instants where only local participants act cost no message round trip at all.
-    Its rounds have the same semantics as a remote host's (``ServiceHost``); local
-    participants must all come before every remote one in ``SERVICE_ORDER``.
-    ``services.runtime.service_host.LocalHost`` is the implementation.
-    """
-
-    spec: ParticipantSpec
-
-    @abstractmethod
-    def start(self, t_ns: int, participants: Sequence[str]) -> LocalDone:
-        """Round 0: start the core; ``participants`` names every participant."""
-
-    @abstractmethod
-    def run_round(self, t_ns: int, rnd: int, manifest: dict[str, int]) -> LocalDone:
-        """Handle, at ``t_ns``, every message up to the seqs of ``manifest``
-        (``"<producer>/<topic>" -> last seq``), then a due timer; report like a host."""
-
-    @abstractmethod
-    def finish(self, t_ns: int) -> None:
-        """The run is over at ``t_ns`` (final statistics)."""
-
 
 
 @dataclass
@@ -569,33 +465,3 @@ class ClockMaster:
         summary.remote_wait_s = self._remote_wait_s
         summary.published = {k: v + 1 for k, v in counts.items()}
         return summary
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m services.runtime.lockstep``: run a clock master as its own process."""
-    ap = argparse.ArgumentParser(description="forcehil lockstep clock master")
-    ap.add_argument("--rig", required=True)
-    ap.add_argument("--participants", required=True,
-                    help='JSON list of {"name", "inputs", "outputs", "lazy"}')
-    ap.add_argument("--until-ns", type=int, required=True)
-    ap.add_argument("--start-ns", type=int, default=0)
-    ap.add_argument("--round-timeout-s", type=float, default=DEFAULT_ROUND_TIMEOUT_S)
-    ap.add_argument("--start-timeout-s", type=float, default=DEFAULT_START_TIMEOUT_S)
-    add_zenoh_args(ap)
-    a = ap.parse_args(argv)
-    specs = [ParticipantSpec.from_json(d) for d in json.loads(a.participants)]
-    with open_session(from_args(a)) as s:
-        try:
-            summ = ClockMaster(s, a.rig, specs, a.until_ns, start_ns=a.start_ns,
-                               round_timeout_s=a.round_timeout_s,
-                               start_timeout_s=a.start_timeout_s).run()
-        except LockstepError as exc:
-            print(f"lockstep master: run failed: {exc}", file=sys.stderr)
-            return 2
-    print(json.dumps({"final_ns": summ.final_ns, "instants": summ.instants,
-                      "passes": summ.passes, "wall_s": summ.wall_s}))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

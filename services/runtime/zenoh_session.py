@@ -15,7 +15,6 @@ Defaults follow ``notes/zenoh.md``: peer mode, multicast scouting off,
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import socket
@@ -27,7 +26,7 @@ from typing import Any, Literal
 
 import zenoh
 
-from protocol import PREFIX, liveliness_key, validate_rig
+from protocol import liveliness_key, liveliness_prefix, validate_rig
 
 __all__ = [
     "ENV_CONFIG",
@@ -35,12 +34,11 @@ __all__ = [
     "ENV_LISTEN",
     "ENV_MODE",
     "ENV_RIG",
+    "ZENOH_MODES",
     "LivelinessWatcher",
     "ZenohOptions",
-    "add_zenoh_args",
     "announce",
     "free_tcp_endpoint",
-    "from_args",
     "from_env",
     "open_session",
 ]
@@ -52,7 +50,7 @@ ENV_LISTEN = "FORCEHIL_ZENOH_LISTEN"
 ENV_CONFIG = "FORCEHIL_ZENOH_CONFIG"
 
 Mode = Literal["peer", "client", "router"]
-_MODES: tuple[str, ...] = ("peer", "client", "router")
+ZENOH_MODES: tuple[str, ...] = ("peer", "client", "router")
 _SCHEMES = ("tcp/", "udp/", "tls/", "quic/", "unixsock-stream/", "ws/")
 
 
@@ -91,8 +89,8 @@ class ZenohOptions:
     extra: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.mode not in _MODES:
-            raise ValueError(f"mode: {self.mode!r} is not one of {list(_MODES)}")
+        if self.mode not in ZENOH_MODES:
+            raise ValueError(f"mode: {self.mode!r} is not one of {list(ZENOH_MODES)}")
         for name in ("connect", "listen"):
             v = getattr(self, name)
             if isinstance(v, str) or not isinstance(v, (tuple, list)):
@@ -154,30 +152,6 @@ def from_env(env: Mapping[str, str] | None = None) -> tuple[str | None, ZenohOpt
     )
 
 
-def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
-    """Add ``--mode --connect --listen --cfg`` (defaults from the environment)."""
-    g = parser.add_argument_group("zenoh")
-    g.add_argument("--mode", choices=_MODES, default=None,
-                   help=f"zenoh mode (default ${ENV_MODE} or peer)")
-    g.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
-                   help=f"endpoint to connect to, repeatable (default ${ENV_CONNECT})")
-    g.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
-                   help=f"endpoint to listen on, repeatable (default ${ENV_LISTEN})")
-    g.add_argument("--cfg", default=None, metavar="FILE",
-                   help=f"zenoh JSON5 config file (default ${ENV_CONFIG})")
-
-
-def from_args(args: argparse.Namespace, env: Mapping[str, str] | None = None) -> ZenohOptions:
-    """Options from :func:`add_zenoh_args` arguments, the environment filling the gaps."""
-    _, base = from_env(env)
-    return ZenohOptions(
-        mode=args.mode or base.mode,
-        connect=tuple(args.connect) if args.connect else base.connect,
-        listen=tuple(args.listen) if args.listen else base.listen,
-        cfg_file=args.cfg or base.cfg_file,
-    )
-
-
 def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
     """``tcp/<host>:<port>`` with a port the OS just reported free (bind-port-0 trick)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
@@ -217,7 +191,7 @@ class LivelinessWatcher:
                  on_change: Callable[[str, bool], None] | None = None) -> None:
         validate_rig(rig)
         self._session = session
-        self._prefix = f"{PREFIX}/{rig}/alive/"
+        self._prefix = liveliness_prefix(rig)
         self._on_change = on_change
         self._alive: set[str] = set()
         self._cond = threading.Condition()

@@ -27,7 +27,7 @@ pytestmark = pytest.mark.integration
 
 ROOT = Path(__file__).resolve().parents[2]
 COMPOSE = ROOT / "docker-compose.yml"
-FORCEHIL = [sys.executable, "-m", "services.cli"]  # the image's ENTRYPOINT ["forcehil"]
+FORCEHIL = [sys.executable, "-m", "services.apps.cli"]  # the image's ENTRYPOINT ["forcehil"]
 
 
 OVERRIDE_EXAMPLE = ROOT / "docker-compose.controller.example.yml"

@@ -86,7 +86,7 @@ def hosts() -> Iterator[Hosts]:
 
 def _service(ns: str, name: str, scenario: Path, listen: str, log: Path,
              *extra: str) -> tuple[subprocess.Popen[bytes], Path]:
-    cmd = ["ip", "netns", "exec", ns, sys.executable, "-m", "services.cli", "service", name,
+    cmd = ["ip", "netns", "exec", ns, sys.executable, "-m", "services.apps.cli", "service", name,
            "--scenario", str(scenario), "--runtime", "realtime", "--mode", "peer",
            "--listen", listen, "--connect", f"tcp/{ADDR_A}:{HUB_PORT}", *extra]
     # `ip netns exec` execs the command, so the PID is the service's own.

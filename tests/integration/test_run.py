@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from services.config.scenario import load_scenario
-from services.launcher import RunFailed, run_scenario
+from services.launch import RunFailed, run_scenario
 from services.recorder.mcap_writer import read_recording
 
 pytestmark = pytest.mark.integration
@@ -106,7 +106,7 @@ def _cmdline(pid: int) -> str:
 def test_killing_a_service_stops_the_run_and_names_it(tmp_path: Path, victim: str,
                                                       separate: bool) -> None:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    cmd = [sys.executable, "-m", "services.cli", "run", "default", "--runtime", "lockstep",
+    cmd = [sys.executable, "-m", "services.apps.cli", "run", "default", "--runtime", "lockstep",
            "--set", "plant=spring1d", "--duration", "120", "--out", str(tmp_path), "--quiet",
            *(["--separate-processes"] if separate else [])]
     launcher = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
@@ -198,7 +198,7 @@ def test_a_swapped_controller_gets_the_task_and_its_own_exit_status(tmp_path: Pa
 
 def test_sigterm_to_the_launcher_stops_every_child(tmp_path: Path) -> None:
     """`kill PID` / `timeout` clean up like Ctrl-C: children live in their own sessions."""
-    cmd = [sys.executable, "-m", "services.cli", "run", "default", "--runtime", "lockstep",
+    cmd = [sys.executable, "-m", "services.apps.cli", "run", "default", "--runtime", "lockstep",
            "--set", "plant=spring1d", "--duration", "120", "--out", str(tmp_path), "--quiet"]
     launcher = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:

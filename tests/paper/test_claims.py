@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from services.paper import CaseMetrics, check_claims, check_targets
+from services.apps.paper import CaseMetrics, check_claims, check_targets
 
 
 def _m(name: str, group: int, case: str, controller: str, mean: float, std: float,
@@ -114,7 +114,7 @@ def test_targets() -> None:
 
 def test_cases_are_reported_in_the_papers_order() -> None:
     """(a) flat, (b) slope, (c) curved, laws ESE, VTS, NVTS, NVTS+Impc; not by file name."""
-    from services.paper import _paper_order
+    from services.apps.paper import _paper_order
 
     ms = [_m("group3_curved", 3, "c", "nvts", 10, 0.3, 11), _m("group3_flat", 3, "a", "nvts", 10,
           0.3, 11), _m("group3_slope", 3, "b", "nvts", 10, 0.3, 11),

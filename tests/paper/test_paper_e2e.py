@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from services.paper import paper_command
+from services.apps.paper import paper_command
 
 
 def test_two_cases_short(tmp_path: Path) -> None:

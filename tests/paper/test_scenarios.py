@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from services.apps.paper import paper_scenarios
 from services.config.scenario import PaperReference, load_scenario
-from services.paper import paper_scenarios
 
 GROUP1 = [f"group1_{m}_{c}" for m in ("sponge", "foam", "leather") for c in ("ese", "vts", "nvts")]
 GROUP23 = [f"group{g}_{s}" for g in (2, 3) for s in ("flat", "slope", "curved")]

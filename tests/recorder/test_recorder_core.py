@@ -15,8 +15,8 @@ from recorder_samples import RIG, sample_messages
 
 import protocol
 from protocol import Topic, WrenchSample, key
-from services.recorder.core import RecorderSink, subscription_key, write_outputs
 from services.recorder.mcap_writer import read_recording
+from services.recorder.outputs import RecorderSink, subscription_key, write_outputs
 
 WK = key(RIG, Topic.WRENCH)
 

@@ -16,7 +16,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from services.cli import main
+from services.apps.cli import main
 from services.config.validate import validate_file
 
 REPO = Path(__file__).resolve().parents[2]
@@ -104,7 +104,7 @@ def test_cli_validate_subprocess_exit_2_single_line(tmp_path: Path) -> None:
                       (REPO / "configs/scenarios/default.yaml").read_text())
     assert n == 1
     f.write_text(text)
-    r = subprocess.run([sys.executable, "-m", "services.cli", "validate", str(f)],
+    r = subprocess.run([sys.executable, "-m", "services.apps.cli", "validate", str(f)],
                        capture_output=True, text=True, cwd=REPO, env=dict(os.environ), timeout=60)
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr

@@ -19,10 +19,10 @@ import zenoh
 from protocol import TOPIC_TYPES, Event, RobotState, ServiceStats, Topic, VelocityCommand
 from services.assembly import build_cores
 from services.config.scenario import load_scenario
-from services.fuzz import FuzzPayload, invalid_payloads, rejected_commands
 from services.recorder.mcap_writer import read_recording
 from services.runtime.inprocess import run_inprocess
-from tests.robustness.rig import BASE_SET, Run, stream
+from tests.support.fuzz import FuzzPayload, invalid_payloads, rejected_commands
+from tests.support.robust_rig import BASE_SET, Run, stream
 
 pytestmark = pytest.mark.integration
 PER_KEY = 10_000

@@ -11,7 +11,7 @@ import pytest
 
 from protocol import Event, GroundTruth, RobotState, VelocityCommand
 from services.recorder.mcap_writer import read_recording
-from tests.robustness.rig import (
+from tests.support.robust_rig import (
     FORCE_LIMIT_N,
     LINK_DELAY_NS,
     ROBOT_PERIOD_NS,

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from services.recorder.mcap_writer import read_recording
-from tests.robustness.rig import Run
+from tests.support.robust_rig import Run
 
 pytestmark = pytest.mark.integration
 

@@ -14,7 +14,7 @@ import zenoh
 from protocol import ServiceStats, VelocityCommand, encode
 from services.recorder.mcap_writer import read_recording
 from services.runtime.zenoh_session import ZenohOptions
-from tests.robustness.rig import REPO, Run, stream
+from tests.support.robust_rig import REPO, Run, stream
 
 pytestmark = pytest.mark.integration
 SECURE = str(REPO / "configs/zenoh/secure.json5")

@@ -12,7 +12,13 @@ from pathlib import Path
 
 import pytest
 
-from services.child import InterruptiblePool, command_argv, group_alive, start_command, stop_group
+from services.launch.children import (
+    InterruptiblePool,
+    command_argv,
+    group_alive,
+    start_command,
+    stop_group,
+)
 
 # A program that takes 0.3 s to finish its SIGTERM handler, then writes ``path``.
 _HANDLER = (

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pytest
-from toycores import MS, ToyPlant, toy_set
 
 from protocol import Event, Message, Topic, decode_any
 from services.core import Outbound, ServiceCore
@@ -13,6 +12,7 @@ from services.runtime.inprocess import (
     RuntimeContractError,
     run_inprocess,
 )
+from tests.support.toycores import MS, ToyPlant, toy_set
 
 
 class Probe(ServiceCore):

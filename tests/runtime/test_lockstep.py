@@ -6,18 +6,17 @@ import os
 import time
 
 import pytest
-from rig import ENV, inprocess_streams, run_lockstep_rig, toy_kwargs
-from toycores import MS, toy_set
 
-from services.runtime.harness import Recorder, host_command, start_hosts
-from services.runtime.lockstep import ClockMaster, LockstepError, spec_of
-from services.runtime.service_host import HostOptions, local_hosts
+from services.runtime import ClockMaster, HostOptions, LockstepError, local_hosts, spec_of
 from services.runtime.zenoh_session import (
     LivelinessWatcher,
     ZenohOptions,
     free_tcp_endpoint,
     open_session,
 )
+from tests.support.harness import Recorder, host_command, start_hosts
+from tests.support.toy_rig import ENV, inprocess_streams, run_lockstep_rig, toy_kwargs
+from tests.support.toycores import MS, toy_set
 
 pytestmark = pytest.mark.integration
 
@@ -83,7 +82,7 @@ def test_local_participants_must_precede_remote_ones() -> None:
 
 def _start_rig(rig: str, ep: str, extra: dict[str, list[str]] | None = None,
                runtime: dict[str, str] | None = None) -> dict[str, list[str]]:
-    return {c.name: host_command("toycores:make",
+    return {c.name: host_command("tests.support.toycores:make",
                                  {"service": c.name, **toy_kwargs(c.name, 8, 50)}, rig,
                                  (runtime or {}).get(c.name, "lockstep"),
                                  ZenohOptions(connect=(ep,), listen=(free_tcp_endpoint(),)),

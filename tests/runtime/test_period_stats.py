@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from typing import Any
 
-from toycores import MS, ToySensor
+from services.runtime import HostOptions
+from services.runtime.realtime import RealtimeHost
+from tests.support.toycores import MS, ToySensor
 
-from services.runtime.service_host import HostOptions, ServiceHost
 
-
-def _host(core: Any) -> ServiceHost:
+def _host(core: Any) -> RealtimeHost:
     # _record_fire and _stats_values never touch the session.
-    return ServiceHost(core, session=None, options=HostOptions(rig="periods",  # type: ignore[arg-type]
+    return RealtimeHost(core, session=None, options=HostOptions(rig="periods",  # type: ignore[arg-type]
                                                                runtime="realtime"))
 
 

@@ -7,18 +7,19 @@ import threading
 import time
 
 import pytest
-from rig import ENV, toy_kwargs
-from toycores import MS, ToyRobot, toy_set
 
 from protocol import Topic, VelocityCommand, encode, key
-from services.runtime.harness import Recorder, host_command, start_hosts
-from services.runtime.service_host import HostOptions, ServiceHost
+from services.runtime import HostOptions
+from services.runtime.service import make_host
 from services.runtime.zenoh_session import (
     LivelinessWatcher,
     ZenohOptions,
     free_tcp_endpoint,
     open_session,
 )
+from tests.support.harness import Recorder, host_command, start_hosts
+from tests.support.toy_rig import ENV, toy_kwargs
+from tests.support.toycores import MS, ToyRobot, toy_set
 
 
 def test_invalid_payload_counted_core_untouched() -> None:
@@ -28,7 +29,7 @@ def test_invalid_payload_counted_core_untouched() -> None:
     with open_session(ZenohOptions(listen=(ep,))) as hs, \
             open_session(ZenohOptions(connect=(ep,), listen=(free_tcp_endpoint(),))) as ps:
         rec = Recorder(ps, rig)
-        host = ServiceHost(core, hs, HostOptions(rig=rig, runtime="realtime"))
+        host = make_host(core, hs, HostOptions(rig=rig, runtime="realtime"))
         th = threading.Thread(target=host.run)
         th.start()
         try:
@@ -69,7 +70,7 @@ def test_realtime_smoke_reports_period_stats() -> None:
     ep = free_tcp_endpoint()
     t0 = time.monotonic_ns() + 1_000 * MS  # shared start instant, after process start-up
     until = 2_000 * MS
-    cmds = {c.name: host_command("toycores:make",
+    cmds = {c.name: host_command("tests.support.toycores:make",
                                  {"service": c.name, **toy_kwargs(c.name, 8, 50)}, rig,
                                  "realtime",
                                  ZenohOptions(connect=(ep,), listen=(free_tcp_endpoint(),)),

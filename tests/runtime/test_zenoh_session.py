@@ -9,13 +9,13 @@ from pathlib import Path
 
 import pytest
 
+from services.apps.zenoh_flags import add_zenoh_args
+from services.apps.zenoh_flags import zenoh_options as from_args
 from services.runtime.zenoh_session import (
     LivelinessWatcher,
     ZenohOptions,
-    add_zenoh_args,
     announce,
     free_tcp_endpoint,
-    from_args,
     from_env,
     open_session,
 )

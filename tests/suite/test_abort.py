@@ -10,8 +10,8 @@ from typing import Any
 
 import pytest
 
-from services.suite.suite import SuiteAborted, run_suite
-from services.suite.sweeps import QUICK_GRID, PointResult, Runner
+from services.apps.suite.suite import SuiteAborted, run_suite
+from services.apps.suite.sweeps import QUICK_GRID, PointResult, Runner
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -40,7 +40,7 @@ def test_failed_baseline_aborts_before_any_bisection(tmp_path: Path) -> None:
 def test_suite_with_a_crashing_controller_exits_1_quickly(tmp_path: Path) -> None:
     ctl = f"{sys.executable} -c \"print('boom: no msgpack'); raise SystemExit(3)\""
     t0 = time.monotonic()
-    r = subprocess.run([sys.executable, "-m", "services.cli", "suite", "--controller", ctl,
+    r = subprocess.run([sys.executable, "-m", "services.apps.cli", "suite", "--controller", ctl,
                         "--quick", "--duration", "5", "--set", "plant=spring1d",
                         "--out", str(tmp_path)],
                        capture_output=True, text=True, cwd=REPO, timeout=300)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from services.suite.bisect import bisect_critical
+from services.apps.suite.bisect import bisect_critical
 
 
 @pytest.mark.parametrize("critical", [1.5, 7.0, 36.0, 108.0, 228.0, 499.0])

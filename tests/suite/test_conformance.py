@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from services.suite.conformance import check_controller, format_report
+from services.apps.suite.conformance import check_controller, format_report
 
 HERE = Path(__file__).parent
 REF = f"{sys.executable} {HERE / 'ref_controller.py'}"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.suite.criterion import StabilityCriterion, contact_losses, judge
+from services.apps.suite.criterion import StabilityCriterion, contact_losses, judge
 
 F_D = 10.0
 T = np.arange(0.0, 60.0, 0.05)

@@ -6,8 +6,8 @@ import argparse
 
 import pytest
 
-from services.suite import suite_command
-from services.suite.require import RequireError, check_requirement, parse_requirement
+from services.apps.suite import suite_command
+from services.apps.suite.require import RequireError, check_requirement, parse_requirement
 
 
 def test_parse_bool_property() -> None:
@@ -70,6 +70,6 @@ def test_suite_command_exits_2_on_a_bad_spec(capsys: pytest.CaptureFixture[str])
 
 
 def test_cli_exits_2_on_a_bad_spec() -> None:
-    from services.cli import main
+    from services.apps.cli import main
 
     assert main(["suite", "--require", "nonsense"]) == 2

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from services.suite.require import parse_requirement
-from services.suite.suite import run_suite
-from services.suite.sweeps import Grid, Runner
+from services.apps.suite.require import parse_requirement
+from services.apps.suite.suite import run_suite
+from services.apps.suite.sweeps import Grid, Runner
 
 pytestmark = pytest.mark.slow
 
@@ -22,7 +22,7 @@ GRID = Grid(sweeps={"latency.sensor": (200,)}, map_periods_ms=(), map_latencies_
 
 
 def test_soft_stable_and_stiff_unstable_at_200ms(tmp_path: Path) -> None:
-    from services.suite.report import write_report
+    from services.apps.suite.report import write_report
 
     results = {}
     for name, k_e in (("soft", 2000), ("stiff", 8000)):

@@ -79,7 +79,7 @@ class ForcehilRig:
     def __init__(self, scenario: str, out_dir: Path, *, controller_cmd: str | None = None,
                  runtime: str | None = None, duration_s: float | None = None,
                  overrides: Sequence[str] = ()) -> None:
-        from services.suite.cli import default_runtime
+        from services.apps.suite.cli import default_runtime
 
         self.scenario = scenario
         self.out_dir = out_dir
@@ -92,7 +92,7 @@ class ForcehilRig:
     def run(self, *, overrides: Sequence[str] = (), duration_s: float | None = None,
             **settings: float) -> RigResult:
         """Run the scenario with ``settings`` (see the module doc) and judge it."""
-        from services.suite.sweeps import axis_overrides, run_point
+        from services.apps.suite.sweeps import axis_overrides, run_point
 
         unknown = sorted(set(settings) - set(KWARG_AXES))
         if unknown:

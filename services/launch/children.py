@@ -28,12 +28,23 @@ import subprocess
 import threading
 import time
 import weakref
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
 from typing import IO, Any, TypeVar
 
-__all__ = ["InterruptiblePool", "command_argv", "group_alive", "no_interrupts",
-           "start_command", "stop_group"]
+__all__ = [
+    "InterruptiblePool",
+    "ServiceProcess",
+    "command_argv",
+    "group_alive",
+    "no_interrupts",
+    "spawn",
+    "start_command",
+    "stop_all",
+    "stop_group",
+]
 
 T = TypeVar("T")
 
@@ -62,6 +73,14 @@ def command_argv(cmd: str) -> list[str]:
     return ["/bin/sh", "-c", cmd]
 
 
+def start_argv(argv: Sequence[str], env: Mapping[str, str], log: IO[Any] | int
+               ) -> subprocess.Popen[bytes]:
+    """Start ``argv`` in a session of its own (so its whole group can be stopped), stdin
+    closed, stdout and stderr to ``log``: the one way every child process starts."""
+    return subprocess.Popen(list(argv), stdin=subprocess.DEVNULL, stdout=log,
+                            stderr=subprocess.STDOUT, env=dict(env), start_new_session=True)
+
+
 def start_command(cmd: str, env: Mapping[str, str], log: IO[Any] | int
                   ) -> subprocess.Popen[bytes]:
     """Start ``cmd`` in its own session with output to ``log``.
@@ -73,9 +92,7 @@ def start_command(cmd: str, env: Mapping[str, str], log: IO[Any] | int
     argv = command_argv(cmd)
     for attempt in (argv, ["/bin/sh", "-c", cmd]):
         try:
-            return subprocess.Popen(attempt, stdin=subprocess.DEVNULL, stdout=log,
-                                    stderr=subprocess.STDOUT, env=dict(env),
-                                    start_new_session=True)
+            return start_argv(attempt, env, log)
         except OSError as exc:
             if exc.errno == errno.ENOEXEC and attempt is argv:
                 continue
@@ -211,3 +228,54 @@ class InterruptiblePool:
 
     def shutdown(self, *, wait: bool = True, cancel_futures: bool = False) -> None:
         self._pool.shutdown(wait=wait, cancel_futures=cancel_futures)
+
+
+@dataclass
+class ServiceProcess:
+    """A child the launcher started (and alone may end), with its log file."""
+
+    name: str
+    popen: subprocess.Popen[bytes]
+    log_path: Path
+    log: IO[bytes]
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def tail(self, n: int = 15) -> str:
+        try:
+            lines = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(lines[-n:])
+
+
+def spawn(name: str, cmd: Sequence[str] | str, logs: Path, env: Mapping[str, str]
+          ) -> ServiceProcess:
+    """Start service ``name`` with its output in ``logs/<name>.log``: an argv as given, a
+    user's command line by :func:`start_command`. Raises ``OSError`` naming the program."""
+    log_path = logs / f"{name}.log"
+    log = log_path.open("wb")
+    try:
+        popen = start_command(cmd, env, log) if isinstance(cmd, str) else \
+            start_argv(cmd, env, log)
+    except OSError:
+        log.close()
+        raise
+    return ServiceProcess(name, popen, log_path, log)
+
+
+def stop_all(procs: Sequence[ServiceProcess], grace_s: float = 5.0) -> None:
+    """SIGTERM every still-running child's process group, then SIGKILL after ``grace_s``."""
+    with no_interrupts():  # a Ctrl-C or SIGTERM now would leave groups running
+        for p in procs:
+            if p.alive() or group_alive(p.popen.pid):
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.killpg(p.popen.pid, signal.SIGTERM)
+        deadline = time.monotonic() + grace_s
+        for p in procs:
+            # One deadline for all: each group (a user's shell command may leave
+            # grandchildren finishing their SIGTERM handlers) gets what is left of it.
+            stop_group(p.popen, max(0.0, deadline - time.monotonic()), terminate=False)
+            if not p.log.closed:
+                p.log.close()

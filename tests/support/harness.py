@@ -29,8 +29,8 @@ RUNTIME_TOPICS = ("clock/", "stats/")
 
 def host_command(factory: str, kwargs: Mapping[str, object], rig: str, runtime: str,
                  options: ZenohOptions, extra: Sequence[str] = ()) -> list[str]:
-    """The ``python -m services.runtime.service_host`` command line for one core."""
-    cmd = [sys.executable, "-m", "services.runtime.service_host", "--factory", factory,
+    """The ``python -m tests.support.host_main`` command line for one core."""
+    cmd = [sys.executable, "-m", "tests.support.host_main", "--factory", factory,
            "--kwargs", json.dumps(dict(kwargs)), "--rig", rig, "--runtime", runtime,
            "--mode", options.mode]
     for e in options.connect:

@@ -13,10 +13,10 @@ import math
 from pathlib import Path
 from typing import Any
 
-from services.suite.bisect import BisectResult
-from services.suite.criterion import DEFAULT_CRITERION, StabilityCriterion
-from services.suite.suite import SuiteResult
-from services.suite.sweeps import AXIS_SPECS, PointResult
+from services.apps.suite.bisect import BisectResult
+from services.apps.suite.criterion import DEFAULT_CRITERION, StabilityCriterion
+from services.apps.suite.suite import SuiteResult
+from services.apps.suite.sweeps import AXIS_SPECS, PointResult
 
 __all__ = ["plot_latency", "plot_stability_map", "suite_to_dict", "write_report"]
 

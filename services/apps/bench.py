@@ -20,7 +20,7 @@ from types import ModuleType
 __all__ = ["BENCHES", "bench_command"]
 
 BENCHES: tuple[str, ...] = ("plant", "speed", "transport", "realtime", "scale")
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 BENCH_DIR = REPO / "benchmarks"
 
 

@@ -7,19 +7,18 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from toycores import MS, toy_set
-
 from protocol import Message
-from services.runtime.harness import Recorder, host_command, start_hosts
+from services.runtime import ClockMaster, HostOptions, LockstepSummary, local_hosts, spec_of
 from services.runtime.inprocess import run_inprocess
-from services.runtime.lockstep import ClockMaster, LockstepSummary, spec_of
-from services.runtime.service_host import HostOptions, local_hosts
 from services.runtime.zenoh_session import ZenohOptions, free_tcp_endpoint, open_session
+from tests.support.harness import Recorder, host_command, start_hosts
+from tests.support.toycores import MS, toy_set
 
 __all__ = ["LockstepRun", "inprocess_streams", "run_lockstep_rig", "toy_kwargs"]
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-ENV = {"PYTHONPATH": HERE + os.pathsep + os.environ.get("PYTHONPATH", "")}
+#: The repository root: the hosts import ``tests.support.toycores`` from it.
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+ENV = {"PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", "")}
 
 
 def toy_kwargs(name: str, robot_ms: int, sensor_ms: int,
@@ -61,7 +60,7 @@ def run_lockstep_rig(rig: str, robot_ms: int, sensor_ms: int, until_ns: int,
     remote = [c for c in cores if c.name not in hosted]
     local_cores = [c for c in toy_set(robot_ms, sensor_ms, passive=passive)
                    if c.name in participants and c.name in hosted]
-    cmds = {c.name: host_command("toycores:make",
+    cmds = {c.name: host_command("tests.support.toycores:make",
                                  {"service": c.name,
                                   **toy_kwargs(c.name, robot_ms, sensor_ms, passive)},
                                  rig, "lockstep",

@@ -1,7 +1,7 @@
 """``forcehil paper``: run the paper's Section 4 cases and compare with what it reports.
 
 Every ``configs/scenarios/group{1,2,3,4}_*.yaml`` is one case. Each runs through
-:func:`services.launcher.run_scenario` (its outputs go to ``OUT/cases/<name>/``),
+:func:`services.launch.run_scenario` (its outputs go to ``OUT/cases/<name>/``),
 N at a time in worker processes. The report ``OUT/paper.md`` / ``OUT/paper.json``
 has, per case, our eq. 34 statistics beside the paper's published numbers and the
 difference; the paper's qualitative claims, each checked by a precise rule
@@ -33,8 +33,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from services.child import InterruptiblePool
 from services.config.scenario import Scenario, config_dir, load_scenario
+from services.launch.children import InterruptiblePool
 
 __all__ = [
     "CLAIMS",
@@ -401,7 +401,7 @@ def _run_one(scenario: Scenario, runtime: str, out_dir: str) -> dict[str, Any]:
     import dataclasses
 
     from protocol import WrenchSample
-    from services.launcher import run_scenario
+    from services.launch import run_scenario
     from services.recorder.mcap_writer import read_recording
     from services.recorder.metrics import pressing_force
 

@@ -27,16 +27,24 @@ from pathlib import Path
 from typing import Any
 
 import protocol
-from protocol import PREFIX, validate_rig
+from protocol import rig_key, rig_prefix
+from services.config.scenario import Scenario, dump_scenario
 from services.recorder.mcap_writer import McapRecorder, read_recording
 from services.recorder.metrics import compute_metrics, pressing_force, write_metrics
 
-__all__ = ["RecorderSink", "RunOutputs", "subscription_key", "write_outputs"]
+__all__ = [
+    "RecorderSink",
+    "RunOutputs",
+    "finish_run",
+    "run_metadata",
+    "subscription_key",
+    "write_outputs",
+]
 
 
 def subscription_key(rig: str) -> str:
     """Key expression a recorder subscribes to: everything of one rig."""
-    return f"{PREFIX}/{validate_rig(rig)}/**"
+    return rig_key(rig, "**")
 
 
 class RecorderSink:
@@ -48,7 +56,7 @@ class RecorderSink:
 
     def __init__(self, recorder: McapRecorder, *, rig: str | None = None) -> None:
         self.recorder = recorder
-        self._prefix = f"{PREFIX}/{validate_rig(rig)}/" if rig is not None else None
+        self._prefix = rig_prefix(rig) if rig is not None else None
         self._lock = threading.Lock()
         self.invalid: Counter[str] = Counter()
         self.foreign: Counter[str] = Counter()
@@ -188,3 +196,43 @@ def write_outputs(
     ppath = plot_force(t, f, F_d, out / "force.png",
                        title or str(metrics.get("scenario") or "force"), steady_from_s)
     return RunOutputs(Path(recording_path), mpath, ppath, metrics)
+
+
+def run_metadata(s: Scenario, runtime: str, t0_ns: int) -> dict[str, Any]:
+    """The recording's header metadata: what ran, how, and the resolved scenario."""
+    return {
+        "scenario": s.name,
+        "runtime": runtime,
+        "seed": s.seed,
+        "duration_s": s.duration_s,
+        "steady_from_s": s.steady_from_s,
+        "desired_force_N": s.desired_force_N,
+        "rig": s.rig,
+        "t0_ns": t0_ns,
+        "config": dump_scenario(s),
+    }
+
+
+def finish_run(s: Scenario, runtime: str, out: Path, wall_s: float,
+               sink_invalid: dict[str, int],
+               extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Write metrics.json and force.png of the recording in ``out``; returns the metrics
+    (``extra`` merged in: what only the launcher knows, such as exit statuses)."""
+    outputs = write_outputs(
+        out / "recording.mcap",
+        out,
+        F_d=s.desired_force_N,
+        steady_from_s=s.steady_from_s,
+        title=f"{s.name} ({runtime})",
+        wall_s=wall_s,
+        recorder_invalid=sink_invalid,
+        scenario=s.name,
+        runtime=runtime,
+        seed=s.seed,
+        duration_s=s.duration_s,
+    )
+    metrics = outputs.metrics
+    if extra:
+        metrics.update(extra)
+        write_metrics(metrics, out / "metrics.json")
+    return metrics

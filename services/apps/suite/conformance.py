@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from services.child import start_command, stop_group
+from services.launch.children import start_command, stop_group
 
 __all__ = ["CheckResult", "ConformanceReport", "check_controller", "format_report",
            "sample_forces"]
@@ -212,13 +212,13 @@ def check_controller(
 
     from protocol import Topic, WrenchSample, encode, key, liveliness_key
     from services.config.scenario import load_scenario
+    from services.launch.environment import task_env
     from services.runtime.zenoh_session import (
         LivelinessWatcher,
         ZenohOptions,
         free_tcp_endpoint,
         open_session,
     )
-    from services.supervisor import task_env
 
     s = load_scenario(scenario)
     period_ns = round(s.robot.sensor.period_ms * 1e6)

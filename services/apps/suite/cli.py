@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from services.suite.require import RequireError, parse_requirement
+from services.apps.suite.require import RequireError, parse_requirement
 
 __all__ = ["EXIT_BAD_SPEC", "EXIT_FAILED", "check_controller_command", "default_runtime",
            "suite_command"]
@@ -29,10 +29,10 @@ def default_runtime(controller_cmd: str | None) -> str:
 
 
 def suite_command(args: argparse.Namespace) -> int:
+    from services.apps.suite.report import write_report
+    from services.apps.suite.suite import SuiteAborted, run_suite
+    from services.apps.suite.sweeps import FULL_GRID, QUICK_GRID, Runner
     from services.config import ConfigError
-    from services.suite.report import write_report
-    from services.suite.suite import SuiteAborted, run_suite
-    from services.suite.sweeps import FULL_GRID, QUICK_GRID, Runner
 
     try:
         reqs = [parse_requirement(s) for s in (args.require or [])]
@@ -78,7 +78,7 @@ def suite_command(args: argparse.Namespace) -> int:
 
 
 def check_controller_command(args: argparse.Namespace) -> int:
-    from services.suite.conformance import check_controller, format_report
+    from services.apps.suite.conformance import check_controller, format_report
 
     report = check_controller(args.cmd, scenario=args.scenario,
                               budget_ms=getattr(args, "budget_ms", None))

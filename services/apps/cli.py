@@ -34,7 +34,8 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from services.runtime.zenoh_session import add_zenoh_args
+    from services.apps.zenoh_flags import add_zenoh_args
+    from services.core import SERVICE_ORDER
 
     parser = argparse.ArgumentParser(
         prog="forcehil",
@@ -65,11 +66,22 @@ def build_parser() -> argparse.ArgumentParser:
         "--separate-processes",
         action="store_true",
         help="lockstep: plant, ft_sensor and robot_server each in its own process too "
-        "(default: they share the supervisor's process, only the controller is remote; "
+        "(default: they share the launcher's process, only the controller is remote; "
         "same recording, faster)",
     )
     _add_scenario_args(p)
     add_zenoh_args(p)
+
+    p = sub.add_parser(
+        "show",
+        help="what a scenario sets: the values a controller designer needs",
+        description="Print the resolved scenario's task, robot, sensor, surface and link "
+        "values (--yaml: the whole resolved file, as a swapped controller gets it in "
+        "$FORCEHIL_SCENARIO_FILE).",
+    )
+    p.add_argument("scenario", help="scenario file, or a name in configs/scenarios/")
+    p.add_argument("--yaml", action="store_true", help="print the resolved scenario as YAML")
+    _add_scenario_args(p)
 
     p = sub.add_parser(
         "validate",
@@ -158,9 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="run one service process (used by the launcher)",
         description="Run one service core in this process over Zenoh.",
     )
-    p.add_argument(
-        "name", choices=["plant", "ft_sensor", "robot_server", "controller", "recorder", "clock"]
-    )
+    p.add_argument("name", choices=[*SERVICE_ORDER, "clock"])
     p.add_argument(
         "--scenario", default=None, help="scenario name or file (default: $FORCEHIL_SCENARIO)"
     )
@@ -172,11 +182,6 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         help="realtime: CLOCK_MONOTONIC ns of time 0 (default: wait for the start tick)",
-    )
-    p.add_argument(
-        "--external-controller",
-        action="store_true",
-        help="robot_server in lockstep: the controller is an external process",
     )
     p.add_argument(
         "--write-outputs",
@@ -208,27 +213,31 @@ def _command(name: str) -> Callable[[argparse.Namespace], int]:
 
         return validate_command
     if name == "run":
-        from services.launcher import run_command
+        from services.apps.run_cmd import run_command
 
         return run_command
+    if name == "show":
+        from services.apps.run_cmd import show_command
+
+        return show_command
     if name == "service":
-        from services.launcher import service_command
+        from services.apps.run_cmd import service_command
 
         return service_command
     if name == "paper":
-        from services.paper import paper_command
+        from services.apps.paper import paper_command
 
         return paper_command
     if name == "suite":
-        from services.suite import suite_command
+        from services.apps.suite import suite_command
 
         return suite_command
     if name == "check-controller":
-        from services.suite import check_controller_command
+        from services.apps.suite import check_controller_command
 
         return check_controller_command
     if name == "bench":
-        from services.bench import bench_command
+        from services.apps.bench import bench_command
 
         return bench_command
     raise AssertionError(name)

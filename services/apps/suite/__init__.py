@@ -7,10 +7,10 @@ Heavy modules (the launcher, zenoh, matplotlib) load only when used.
 
 from __future__ import annotations
 
-from services.suite.bisect import BisectResult, bisect_critical
-from services.suite.cli import check_controller_command, default_runtime, suite_command
-from services.suite.criterion import DEFAULT_CRITERION, StabilityCriterion, Verdict, judge
-from services.suite.require import (
+from services.apps.suite.bisect import BisectResult, bisect_critical
+from services.apps.suite.cli import check_controller_command, default_runtime, suite_command
+from services.apps.suite.criterion import DEFAULT_CRITERION, StabilityCriterion, Verdict, judge
+from services.apps.suite.require import (
     RequireError,
     Requirement,
     RequirementResult,

@@ -2,7 +2,7 @@
 and how one point becomes a scenario run with a stability verdict.
 
 Every point is the user's scenario plus ``--set``-style overrides, run through
-:func:`services.launcher.run_scenario` with the suite's runtime, so the in-process
+:func:`services.launch.run_scenario` with the suite's runtime, so the in-process
 and the lockstep runtime (and a swapped ``--controller`` process) go through
 exactly the same path. Points whose resolved scenario is identical (e.g. the
 1 ms baseline of every latency sweep) run once.
@@ -23,8 +23,8 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from services.child import InterruptiblePool
-from services.suite.criterion import DEFAULT_CRITERION, StabilityCriterion
+from services.apps.suite.criterion import DEFAULT_CRITERION, StabilityCriterion
+from services.launch.children import InterruptiblePool
 
 __all__ = [
     "AXIS_SPECS",
@@ -240,11 +240,11 @@ def run_point(
     keep_recording: bool = False,
 ) -> PointResult:
     """Run one scenario point and judge it (module-level so a process pool can call it)."""
+    from services.apps.suite.criterion import judge
     from services.config.scenario import load_scenario
-    from services.launcher import RunFailed, run_scenario
+    from services.launch import RunFailed, run_scenario
     from services.recorder.mcap_writer import read_recording
     from services.recorder.metrics import pressing_force
-    from services.suite.criterion import judge
 
     s = load_scenario(scenario, list(overrides), duration_s=duration_s)
     out = Path(out_dir)

@@ -16,9 +16,9 @@ from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
-from services.suite.bisect import BisectResult, bisect_critical
-from services.suite.require import Requirement, RequirementResult, check_requirement
-from services.suite.sweeps import AXIS_SPECS, Grid, PointResult, Runner, axis_overrides
+from services.apps.suite.bisect import BisectResult, bisect_critical
+from services.apps.suite.require import Requirement, RequirementResult, check_requirement
+from services.apps.suite.sweeps import AXIS_SPECS, Grid, PointResult, Runner, axis_overrides
 
 __all__ = ["SuiteAborted", "SuiteResult", "run_suite"]
 

@@ -23,7 +23,7 @@ from typing import Any
 import zenoh
 
 from protocol import ClockTick, DecodeError, WrenchSample, decode
-from services.runtime.service_host import START_T0_KEY
+from services.runtime.realtime import START_T0_KEY
 from services.runtime.zenoh_session import ZenohOptions, free_tcp_endpoint
 
 REPO = Path(__file__).resolve().parents[2]
@@ -84,7 +84,7 @@ class Run:
             self.session.declare_subscriber("forcehil/default/clock/tick", self._on_tick),
             self.session.declare_subscriber("forcehil/default/ft/wrench", self._on_wrench),
         ]
-        cmd = [sys.executable, "-m", "services.cli", "run", "default", "--runtime", runtime,
+        cmd = [sys.executable, "-m", "services.apps.cli", "run", "default", "--runtime", runtime,
                "--duration", str(duration_s), "--out", str(out), "--quiet",
                "--connect", self.hub]
         for s in (*BASE_SET, *extra):

@@ -1,0 +1,117 @@
+"""``forcehil run``, ``forcehil service`` and ``forcehil show``: argparse to typed calls."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from services.config.scenario import Scenario, dump_scenario, load_scenario
+from services.launch.errors import RunFailed
+from services.launch.networked import NetworkOptions
+from services.launch.run import default_out_dir, realtime_timing_warnings, run_scenario
+
+__all__ = ["network_options", "run_command", "service_command", "show_command"]
+
+
+def network_options(args: argparse.Namespace) -> NetworkOptions:
+    """The user's ``--mode --connect --listen --cfg`` (unset ones stay unset)."""
+    return NetworkOptions(
+        mode=getattr(args, "mode", None),
+        connect=tuple(getattr(args, "connect", None) or ()),
+        listen=tuple(getattr(args, "listen", None) or ()),
+        cfg_file=getattr(args, "cfg", None),
+    )
+
+
+def _scenario(args: argparse.Namespace, scenario: str, rig: str | None) -> Scenario:
+    overrides = list(args.set)
+    if rig:
+        overrides.append(f"rig={rig}")
+    return load_scenario(scenario, overrides, seed=args.seed, duration_s=args.duration)
+
+
+def run_command(args: argparse.Namespace) -> int:
+    s = _scenario(args, args.scenario, args.rig)
+    try:
+        m = run_scenario(s, args.runtime, args.out, controller_cmd=args.controller,
+                         quiet=args.quiet, net=network_options(args),
+                         separate=args.separate_processes)
+    except RunFailed as exc:
+        print(f"forcehil run: failed: {exc}", file=sys.stderr)
+        return 1
+    out = Path(args.out) if args.out else default_out_dir(s)
+
+    def num(name: str) -> str:
+        v = m.get(name)
+        return f"{v:.2f}" if isinstance(v, (int, float)) else "n/a"
+
+    print(f"{s.name}: mean {num('mean_force_N')} N, std {num('std_force_N')} N, "
+          f"max {num('max_force_N')} N (t >= {s.steady_from_s:g} s), "
+          f"peak {num('peak_force_N')} N, rtf {num('rtf')}")
+    print(f"wrote {out}/recording.mcap, metrics.json, force.png")
+    if args.runtime == "realtime":
+        late = realtime_timing_warnings(m)
+        if late:
+            print("forcehil run: warning: realtime timing was not kept (more processes than "
+                  "free cores, or a slow core), so the run's periods and latencies are not "
+                  "the configured ones; --runtime lockstep gives them exactly:", file=sys.stderr)
+            for line in late:
+                print(f"    {line}", file=sys.stderr)
+    return 0
+
+
+def service_command(args: argparse.Namespace) -> int:
+    """``forcehil service NAME``: one service of the scenario in this process."""
+    from services.apps.zenoh_flags import zenoh_options
+
+    scenario = args.scenario or os.environ.get("FORCEHIL_SCENARIO")
+    if not scenario:
+        print("forcehil service: no scenario: pass --scenario or set FORCEHIL_SCENARIO",
+              file=sys.stderr)
+        return 2
+    s = _scenario(args, scenario, args.rig or os.environ.get("FORCEHIL_RIG"))
+    zopts = zenoh_options(args)
+    if args.name == "recorder":
+        from services.recorder.process import run_recorder
+
+        out = Path(args.out or os.environ.get("FORCEHIL_OUT") or f"out/{s.name}")
+        return run_recorder(s, args.runtime, out, zopts, write_outputs=args.write_outputs)
+    if args.name == "clock":
+        from services.launch.supervise import run_start_supervisor
+
+        return run_start_supervisor(s, zopts, args.start_timeout_s)
+    from services.runtime.service import run_core
+
+    return run_core(args.name, s, args.runtime, zopts, t0_ns=args.t0_ns,
+                    wait_timeout_s=args.wait_timeout_s)
+
+
+def show_command(args: argparse.Namespace) -> int:
+    """``forcehil show SCENARIO``: the resolved scenario, and what a controller needs of it."""
+    s = _scenario(args, args.scenario, None)
+    if args.yaml:
+        sys.stdout.write(dump_scenario(s))
+        return 0
+    r, env = s.robot, s.environment
+    rows = [
+        ("scenario", s.name),
+        ("robot", f"{r.name} (control period {r.server.period_ms:g} ms, T_R {r.server.T_R_s:g} s,"
+                  f" force limit {r.server.force_limit_N:g} N)"),
+        ("sensor", f"period {r.sensor.period_ms:g} ms"),
+        ("surface", f"{env.geometry.kind}, k_e {env.material.k_e_N_per_m:g} N/m"),
+        ("desired force F_d", f"{s.desired_force_N:g} N along {list(s.motion.normal)}"),
+        ("scan velocity", f"{list(s.motion.tangential_velocity_m_s)} m/s"),
+        ("start gap", f"{s.motion.start_height_m:g} m above the surface"),
+        ("duration", f"{s.duration_s:g} s, statistics from t >= {s.steady_from_s:g} s"),
+        ("links (delay)", f"sensor {s.links.sensor.delay_ms:g} ms, command "
+                          f"{s.links.command.delay_ms:g} ms, state {s.links.state.delay_ms:g} ms"),
+        ("seed", str(s.seed)),
+    ]
+    width = max(len(k) for k, _ in rows)
+    for k, v in rows:
+        print(f"{k:<{width}}  {v}")
+    print("(--yaml prints every value; a swapped controller gets that file as "
+          "$FORCEHIL_SCENARIO_FILE)")
+    return 0

@@ -1,0 +1,438 @@
+"""The parent side of a networked run (``forcehil run --runtime lockstep|realtime``).
+
+Start every service as a child process (its own session, its own log file), wait
+until all are live and the recorder sees them, drive (lockstep) or start
+(realtime) the run, watch for deaths, wait until the recorder holds every
+message, stop everything it started (by PID, process group included) and write
+the outputs.
+
+Lockstep hosts the emulated hardware (plant, ft_sensor, robot_server) in this
+process beside the clock master, so only the controller's rounds cost Zenoh
+hops; the controller (built-in, or the user's ``controller_cmd`` behind an
+:class:`~services.runtime.external.ExternalController`) and the recorder are
+processes of their own. ``separate`` gives every service its own process in
+lockstep too, as realtime always does (same recording, slower).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import zenoh
+
+from protocol import DecodeError, Event, Topic, WrenchSample, decode, key, rig_key
+from services.assembly import build_core
+from services.config.scenario import Scenario
+from services.controller.core import ControllerCore
+from services.core import EMULATOR_CORES
+from services.launch.children import ServiceProcess, group_alive, spawn, stop_all
+from services.launch.control import (
+    publish_start,
+    publish_stop,
+    wait_recorder_quiet,
+    wait_recorder_sees,
+)
+from services.launch.environment import child_command, controller_env, role_env
+from services.launch.errors import RunFailed
+from services.launch.supervise import CONTROLLER_GRACE_S
+from services.recorder.outputs import finish_run
+from services.runtime.external import ExternalController
+from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S, HostOptions
+from services.runtime.lockstep import ClockMaster, LockstepSummary
+from services.runtime.lockstep_host import LocalHost, local_hosts
+from services.runtime.participants import InProcessParticipant, LockstepError, spec_of
+from services.runtime.zenoh_session import (
+    LivelinessWatcher,
+    ZenohOptions,
+    free_tcp_endpoint,
+    open_session,
+)
+
+__all__ = ["NetworkOptions", "participant_specs", "run_networked"]
+
+
+@dataclass(frozen=True)
+class NetworkOptions:
+    """The user's Zenoh topology for a run (``--mode --connect --listen --cfg``).
+
+    Empty (the default): every process is a peer listening on its own loopback
+    port and connecting to the launcher's. ``connect`` or ``mode="client"``
+    (a router, other hosts) replace that; ``cfg_file`` reaches every child.
+    """
+
+    mode: Literal["peer", "client", "router"] | None = None
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    cfg_file: str | None = None
+
+
+@dataclass(frozen=True)
+class _Topology:
+    launcher: ZenohOptions
+    child_mode: str
+    connect: tuple[str, ...]
+    listen_for: Callable[[], str | None]
+
+
+def _topology(net: NetworkOptions) -> _Topology:
+    if net.connect or net.mode == "client":
+        mode = net.mode or "peer"
+        listen: Callable[[], str | None] = (
+            (lambda: None) if mode == "client" else (lambda: free_tcp_endpoint()))
+        return _Topology(ZenohOptions(mode=mode, connect=net.connect,  # type: ignore[arg-type]
+                                      listen=net.listen, cfg_file=net.cfg_file),
+                         mode, net.connect, listen)
+    ep = free_tcp_endpoint()
+    return _Topology(ZenohOptions(mode="peer", connect=(ep,), listen=(ep,),
+                                  cfg_file=net.cfg_file), "peer", (ep,), free_tcp_endpoint)
+
+
+def participant_specs(with_controller: bool) -> list[Any]:
+    """Lockstep participants, from the core classes (no physics is loaded here)."""
+    from services.ft_sensor.core import FtSensorCore
+    from services.plant.core import PlantCore
+    from services.robot_server.core import RobotServerCore
+
+    classes: list[Any] = [PlantCore, FtSensorCore, RobotServerCore]
+    if with_controller:
+        classes.append(ControllerCore)
+    return [spec_of(c) for c in classes]
+
+
+class _Progress:
+    """One status line on a terminal: simulated time, wall time, current force."""
+
+    def __init__(self, s: Scenario, enabled: bool) -> None:
+        self.s = s
+        self.enabled = enabled and sys.stderr.isatty()
+        self.t_wall0 = time.monotonic()
+        self.sim_s = 0.0
+        self.force_N = float("nan")
+        self.events: list[Event] = []
+        self._last_print = 0.0
+        self._lock = threading.Lock()
+
+    def on_wrench(self, sample: Any) -> None:
+        try:
+            m = decode(sample.payload.to_bytes(), WrenchSample)
+        except DecodeError:
+            return
+        with self._lock:
+            self.sim_s = m.sample_ns / 1e9
+            self.force_N = -m.force_N[2]
+
+    def on_event(self, sample: Any) -> None:
+        try:
+            m = decode(sample.payload.to_bytes(), Event)
+        except DecodeError:
+            return
+        with self._lock:
+            self.events.append(m)
+
+    def show(self, final: bool = False) -> None:
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        if not final and now - self._last_print < 0.5:
+            return
+        self._last_print = now
+        with self._lock:
+            line = (f"\r{self.s.name}: sim {self.sim_s:6.1f}/{self.s.duration_s:g} s  "
+                    f"wall {now - self.t_wall0:6.1f} s  force {self.force_N:6.2f} N")
+        sys.stderr.write(line + ("\n" if final else ""))
+        sys.stderr.flush()
+
+
+class _Rig:
+    """One networked run in progress: its children, its session, its liveliness view."""
+
+    def __init__(self, s: Scenario, runtime: str, out: Path, controller_cmd: str | None,
+                 net: NetworkOptions, separate: bool, progress: _Progress) -> None:
+        self.s = s
+        self.runtime = runtime
+        self.out = out
+        self.controller_cmd = controller_cmd
+        self.external = controller_cmd is not None
+        self.net = net
+        self.topo = _topology(net)
+        self.hosted = runtime == "lockstep" and not separate
+        self.progress = progress
+        self.procs: list[ServiceProcess] = []
+        self.logs = out / "logs"
+        self.env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        # the children the launcher starts from this build (not the user's controller)
+        self.names = ([] if self.hosted else list(EMULATOR_CORES)) + \
+            ([] if self.external else ["controller"])
+        self.session: zenoh.Session
+        self.watcher: LivelinessWatcher
+
+    # -- starting -----------------------------------------------------------------------
+    def _start(self, name: str, **kw: Any) -> None:
+        cmd = child_command(name, self.out / "scenario.resolved.yaml", self.runtime, self.s.rig,
+                            self.topo.listen_for(), list(self.topo.connect),
+                            self.topo.child_mode, **kw)
+        self.procs.append(spawn(name, cmd, self.logs, role_env(self.env, self.net.cfg_file,
+                                                               name)))
+
+    def start_children(self) -> None:
+        self.logs.mkdir(parents=True, exist_ok=True)
+        # The recorder first, so it is subscribed before anything is published.
+        self._start("recorder", out=self.out)
+        if not self.watcher.wait_for(["recorder"], 60.0):
+            raise RunFailed(f"recorder not alive within 60 s:\n{self.procs[0].tail()}")
+        for name in self.names:
+            self._start(name)
+        if self.controller_cmd is not None:
+            env = controller_env(self.env, self.s, self.runtime, self.topo.child_mode,
+                                 self.topo.connect, self.topo.listen_for(), self.net.cfg_file,
+                                 self.out / "scenario.resolved.yaml")
+            try:
+                self.procs.append(spawn("controller", self.controller_cmd, self.logs, env))
+            except OSError as exc:
+                raise RunFailed(f"controller: {exc}") from None
+
+    def check_children(self) -> None:
+        for p in self.procs:
+            if not p.alive() and p.popen.returncode != 0:
+                raise RunFailed(f"service {p.name} exited with status "
+                                f"{p.popen.returncode}:\n{p.tail()}")
+
+    def wait_alive(self, names: Sequence[str], timeout_s: float) -> bool:
+        """Wait for the liveliness tokens of ``names``, but raise as soon as one of their
+        processes has exited: a controller that dies at start-up is reported at once,
+        with its log, instead of after the whole wait."""
+        deadline = time.monotonic() + timeout_s
+        watched = [p for p in self.procs if p.name in names]
+        while True:
+            if self.watcher.wait_for(list(names),
+                                     min(0.2, max(0.0, deadline - time.monotonic()))):
+                return True
+            alive = self.watcher.alive()
+            for p in watched:
+                # The leader gone and nothing left in its group (`ctl &` leaves a member).
+                if not p.alive() and p.name not in alive and not group_alive(p.popen.pid):
+                    raise RunFailed(f"{p.name} exited with status {p.popen.returncode} "
+                                    f"before declaring its liveliness token:\n{p.tail()}")
+            if time.monotonic() >= deadline:
+                return False
+
+    def recorder_sees(self, want: Sequence[str]) -> None:
+        # A child's data reaches the recorder only over a direct peer link, which
+        # gossip sets up after the child connected to us: wait until the recorder
+        # sees each one, or its first messages are lost.
+        missing = wait_recorder_sees(self.session, self.s, want, 60.0)
+        if missing:
+            self.check_children()
+            raise RunFailed(f"the recorder does not see {missing} within 60 s")
+
+    def controller_alive(self) -> bool:
+        p = next((p for p in self.procs if p.name == "controller"), None)
+        return p is not None and (p.alive() or group_alive(p.popen.pid))
+
+    # -- lockstep -----------------------------------------------------------------------
+    def _local_participants(self) -> list[InProcessParticipant]:
+        """The emulated hardware as :class:`LocalHost` s, and the external controller's
+        stand-in (it hands its replies to the robot server's host)."""
+        s = self.s
+        cores = [build_core(n, s, "lockstep") for n in EMULATOR_CORES]
+        hosts: list[LocalHost] = local_hosts(cores, self.session, lambda c: HostOptions(
+            rig=s.rig, runtime="lockstep", wait_timeout_s=DEFAULT_WAIT_TIMEOUT_S))
+        local: list[InProcessParticipant] = list(hosts)
+        if self.external:
+            robot = next(h for h in hosts if Topic.COMMAND in h.host.core.inputs)
+            target = robot.proxied_by("controller", Topic.COMMAND)
+            local.append(ExternalController(self.session, s.rig, spec_of(ControllerCore),
+                                            target, timeout_s=DEFAULT_WAIT_TIMEOUT_S,
+                                            alive=self.controller_alive))
+        return local
+
+    def run_lockstep(self) -> dict[str, int]:
+        """Drive the run; returns the messages the recorder must hold per key."""
+        if self.external and not self.wait_alive(["controller"], CONTROLLER_GRACE_S):
+            self.check_children()
+            raise RunFailed(
+                f"no controller liveliness token ({rig_key(self.s.rig, 'alive/controller')}) "
+                f"within {CONTROLLER_GRACE_S:.0f} s: lockstep sends the first sample only "
+                "once the controller has declared its subscribers and then its token "
+                "(protocol/PROTOCOL.md)")
+        if not self.watcher.wait_for(self.names, 120.0):
+            self.check_children()
+            missing = sorted(set(self.names) - self.watcher.alive())
+            raise RunFailed(f"services {missing} not alive within 120 s")
+        self.recorder_sees([*self.names, *(["controller"] if self.external else [])])
+        local = self._local_participants() if self.hosted else []
+        local_names = {lp.spec.name for lp in local}
+        specs = [p for p in participant_specs(not self.external) if p.name not in local_names]
+        master = ClockMaster(self.session, self.s.rig, specs, self.s.duration_ns,
+                             start_timeout_s=120.0, local=local)
+        summary = self._drive(master, local)
+        published: dict[str, int] = {}
+        for k, v in summary.published.items():
+            topic = rig_key(self.s.rig, k.split("/", 1)[1])
+            published[topic] = published.get(topic, 0) + v
+        return published
+
+    def _drive(self, master: ClockMaster, local: list[InProcessParticipant]) -> LockstepSummary:
+        result: dict[str, Any] = {}
+
+        def drive() -> None:
+            try:
+                with contextlib.ExitStack() as stack:
+                    for lp in local:
+                        stack.enter_context(lp)  # type: ignore[arg-type]
+                    result["summary"] = master.run()
+            except LockstepError as exc:
+                result["error"] = str(exc)
+            except Exception as exc:  # reported below as the run's failure
+                result["error"] = f"{type(exc).__name__}: {exc}"
+
+        th = threading.Thread(target=drive, name="clock-master", daemon=True)
+        th.start()
+        deadline = time.monotonic() + 120.0 + 60.0 * self.s.duration_s
+        while th.is_alive():
+            th.join(0.1)
+            self.progress.show()
+            self.check_children()
+            if time.monotonic() > deadline:
+                raise RunFailed("lockstep run exceeded its wall-time bound")
+        if "error" in result:
+            dead = [p.name for p in self.procs if not p.alive() and p.popen.returncode]
+            who = f" (service {', '.join(dead)} died)" if dead else ""
+            raise RunFailed(f"lockstep failed{who}: {result['error']}")
+        summary: LockstepSummary = result["summary"]
+        return summary
+
+    # -- realtime -----------------------------------------------------------------------
+    def run_realtime(self) -> None:
+        names = [*self.names, "recorder"] + (["controller"] if self.external else [])
+        if not self.wait_alive(names, 120.0):
+            self.check_children()
+            missing = sorted(set(names) - self.watcher.alive())
+            raise RunFailed(f"services {missing} not alive within 120 s")
+        self.recorder_sees([n for n in names if n != "recorder"])
+        t0 = publish_start(self.session, self.s)
+        end = t0 + self.s.duration_ns
+        death: str | None = None
+        while time.monotonic_ns() < end and death is None:  # bounded by the run's end
+            time.sleep(0.05)
+            self.progress.show()
+            try:
+                self.check_children()
+            except RunFailed as exc:
+                death = str(exc)
+            # Hosts end themselves at until_ns; only an earlier loss is a death.
+            lost = [n for n in names if n not in self.watcher.alive()]
+            if death is None and lost and time.monotonic_ns() < end - 200_000_000:
+                death = f"service {', '.join(lost)} died during the run"
+        if death is not None:
+            self._hold_after_death(end)
+            raise RunFailed(death)
+        # Hosts stop themselves at until_ns; give them a moment to flush stats.
+        for p in self.procs:
+            if p.name not in ("recorder", "controller"):
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    p.popen.wait(timeout=5.0)
+
+    def _hold_after_death(self, end_ns: int) -> None:
+        """Realtime, after a service died: keep the rest of the rig running (bounded).
+
+        Tearing everything down at once would hide what the robot does about the
+        loss: the robot server's watchdog (at most ``max_watchdog_ms``) and stop
+        ramp need real time to act, and the recorder to capture it. So the
+        survivors run on for the longest watchdog plus a margin (never past the
+        run's end), then the recorder is asked to close the file cleanly (footer)
+        before the run fails.
+        """
+        grace_ns = round(self.s.robot.server.max_watchdog_ms * 1e6) + 500_000_000
+        until = min(time.monotonic_ns() + grace_ns, end_ns)
+        while time.monotonic_ns() < until:  # bounded by `until`
+            time.sleep(0.05)
+        rec = self.recorder()
+        if rec is None or not rec.alive():
+            return
+        wait_recorder_quiet(self.session, self.s, timeout_s=3.0)
+        publish_stop(self.session, self.s)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            rec.popen.wait(timeout=10.0)
+
+    # -- the end ------------------------------------------------------------------------
+    def recorder(self) -> ServiceProcess | None:
+        return next((p for p in self.procs if p.name == "recorder"), None)
+
+    def close_recording(self, expected: dict[str, int] | None) -> str | None:
+        """Let the recorder take everything and close its file; the failure, if any."""
+        failure = None
+        complete = wait_recorder_quiet(self.session, self.s, 10.0, expected)
+        if not complete and expected is not None:
+            failure = "the recorder did not receive every message"
+        publish_stop(self.session, self.s)
+        rec = self.recorder()
+        assert rec is not None
+        try:
+            rec.popen.wait(timeout=20.0)
+        except subprocess.TimeoutExpired:
+            failure = "the recorder did not close the recording in time"
+        return failure
+
+
+def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str | None,
+                  quiet: bool, net: NetworkOptions | None = None,
+                  separate: bool = False) -> dict[str, Any]:
+    """Run ``s`` across processes (see the module docstring); returns the metrics.
+
+    Raises :class:`RunFailed` when the run did not complete (the outputs of what
+    was recorded are still written).
+    """
+    if runtime not in ("lockstep", "realtime"):
+        raise RunFailed(f"unknown runtime {runtime!r}")
+    if runtime == "lockstep" and separate and controller_cmd is not None:
+        raise RunFailed("--separate-processes with --controller: a swapped controller runs "
+                        "against the hosted emulator (the default lockstep), which delivers "
+                        "its replies at the instants the built-in controller's would be")
+    progress = _Progress(s, not quiet)
+    rig = _Rig(s, runtime, out, controller_cmd, net or NetworkOptions(), separate, progress)
+    t_start = time.monotonic()
+    failure: str | None = None
+    try:
+        with open_session(rig.topo.launcher) as session:
+            rig.session = session
+            subs = [session.declare_subscriber(key(s.rig, Topic.WRENCH), progress.on_wrench),
+                    session.declare_subscriber(key(s.rig, Topic.EVENTS), progress.on_event)]
+            with LivelinessWatcher(session, s.rig) as watcher:
+                rig.watcher = watcher
+                rig.start_children()
+                expected = rig.run_lockstep() if runtime == "lockstep" else None
+                if runtime == "realtime":
+                    rig.run_realtime()
+                progress.show(final=True)
+                failure = rig.close_recording(expected)
+            for sub in subs:
+                sub.undeclare()
+    except KeyboardInterrupt:
+        stop_all(rig.procs)
+        raise
+    except RunFailed:
+        stop_all(rig.procs)
+        with contextlib.suppress(Exception):
+            finish_run(s, runtime, out, time.monotonic() - t_start, {})
+        raise
+    finally:
+        stop_all(rig.procs)
+    metrics = finish_run(s, runtime, out, time.monotonic() - t_start, {}, {
+        "service_exit_codes": {p.name: p.popen.returncode for p in rig.procs},
+        "controller_cmd": controller_cmd,
+        "recording_complete": failure is None,
+    })
+    if failure:
+        raise RunFailed(failure)
+    return metrics
+

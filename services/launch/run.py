@@ -1,0 +1,102 @@
+"""``run_scenario``: one scenario, in one of three runtimes, to its output files.
+
+``inprocess`` runs every core in this process; ``lockstep`` and ``realtime`` go
+through :mod:`services.launch.networked`. Every run writes
+``scenario.resolved.yaml``, ``recording.mcap``, ``metrics.json`` and
+``force.png`` (and ``logs/`` when it starts processes) to its output folder.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from services.assembly import build_cores
+from services.config.scenario import Scenario, dump_scenario
+from services.launch.errors import RunFailed
+from services.launch.networked import NetworkOptions, run_networked
+from services.recorder.outputs import RecorderSink, finish_run, run_metadata
+from services.runtime.inprocess import run_inprocess
+
+__all__ = ["LATENESS_WARN_NS", "RUNTIMES", "default_out_dir", "realtime_timing_warnings",
+           "run_scenario"]
+
+RUNTIMES: tuple[str, ...] = ("lockstep", "realtime", "inprocess")
+
+
+def default_out_dir(s: Scenario) -> Path:
+    return Path("out") / s.name
+
+
+def _run_inprocess(s: Scenario, out: Path, quiet: bool) -> dict[str, Any]:
+    cores = build_cores(s)
+    sink = RecorderSink.open(out / "recording.mcap", rig=s.rig,
+                             metadata=run_metadata(s, "inprocess", 0))
+    t_start = time.monotonic()
+    try:
+        summary = run_inprocess(cores, s.duration_ns, sink, rig=s.rig)
+    finally:
+        sink.stop()
+        for c in cores:
+            close = getattr(getattr(c, "plant", None), "close", None)
+            if close is not None:
+                close()
+    wall = time.monotonic() - t_start
+    if not quiet:
+        print(f"inprocess: {s.duration_s:.1f} s simulated in {wall:.1f} s "
+              f"({s.duration_s / wall:.1f}x real time)", file=sys.stderr)
+    return finish_run(s, "inprocess", out, wall, dict(sink.invalid),
+                      {"published": summary.published})
+
+
+def run_scenario(
+    s: Scenario,
+    runtime: str,
+    out_dir: Path | str | None = None,
+    *,
+    controller_cmd: str | None = None,
+    quiet: bool = True,
+    net: NetworkOptions | None = None,
+    separate: bool = False,
+) -> dict[str, Any]:
+    """Run ``s`` and write recording.mcap, metrics.json, force.png (and logs) to ``out_dir``.
+
+    ``separate``: lockstep with every service in its own process (by default the
+    emulated hardware shares the launcher's process; realtime always separates).
+    Returns the metrics dict. Raises :class:`RunFailed` when the run did not
+    complete, and before anything is written when the request cannot run.
+    """
+    if runtime not in RUNTIMES:
+        raise RunFailed(f"unknown runtime {runtime!r} (known: {', '.join(RUNTIMES)})")
+    if runtime == "inprocess" and controller_cmd:
+        raise RunFailed("--controller needs a networked runtime (lockstep or realtime): "
+                        "in-process runs every core in this one process")
+    out = Path(out_dir) if out_dir is not None else default_out_dir(s)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "scenario.resolved.yaml").write_text(dump_scenario(s), encoding="utf-8")
+    if runtime == "inprocess":
+        return _run_inprocess(s, out, quiet)
+    return run_networked(s, runtime, out, controller_cmd=controller_cmd, quiet=quiet,
+                         net=net, separate=separate)
+
+
+#: A realtime service whose timers fire later than this at p99 did not keep the
+#: configured timing (ns): one physics step of the default scenarios.
+LATENESS_WARN_NS = 1_000_000
+
+
+def realtime_timing_warnings(metrics: Mapping[str, Any],
+                             lateness_warn_ns: float = LATENESS_WARN_NS) -> list[str]:
+    """One line per realtime service whose timers ran late: p99 lateness above
+    ``lateness_warn_ns`` (each service's ServiceStats, ``service_period`` in metrics)."""
+    out = []
+    for name, v in sorted((metrics.get("service_period") or {}).items()):
+        p99 = v.get("lateness_p99_ns")
+        if isinstance(p99, (int, float)) and p99 > lateness_warn_ns:
+            mx = v.get("lateness_max_ns") or 0.0
+            out.append(f"{name}: timers late by {p99 / 1e6:.1f} ms at p99 (max {mx / 1e6:.1f} ms),"
+                       f" {v.get('overruns', 0):.0f} overruns")
+    return out

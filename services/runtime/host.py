@@ -1,0 +1,292 @@
+"""What the two networked hosts share: one core, one Zenoh session.
+
+A host subscribes the exact keys of its core's ``inputs``, decodes with
+``protocol.decode`` (a :class:`~protocol.DecodeError` goes to ``core.on_invalid``
+and is counted, never to the core's state), publishes what the core returns,
+holds a liveliness token, publishes ``ServiceStats`` on ``stats/<service>``,
+stops on a stop request (signal) or a ``ClockTick(stop=True)``, and on an
+unexpected exception publishes ``Event(kind="service_error")`` and returns
+non-zero.
+
+The two runtimes subclass :class:`ServiceHost`:
+:class:`~services.runtime.lockstep_host.LockstepHost` (simulated time, rounds
+driven by a clock master) and :class:`~services.runtime.realtime.RealtimeHost`
+(wall-clock deadlines). :func:`make_host` picks one from :class:`HostOptions`.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+import traceback
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import zenoh
+
+from protocol import (
+    TOPIC_TYPES,
+    ClockTick,
+    DecodeError,
+    Event,
+    Message,
+    ServiceStats,
+    StepDone,
+    Topic,
+    decode,
+    encode,
+    key,
+    validate_rig,
+)
+from services.core import SERVICE_ORDER, Outbound, ServiceCore
+from services.runtime.zenoh_session import LivelinessWatcher, announce
+
+__all__ = [
+    "DEFAULT_WAIT_TIMEOUT_S",
+    "STATS_INTERVAL_NS",
+    "HostError",
+    "HostOptions",
+    "ServiceHost",
+    "Stopped",
+    "percentile",
+]
+
+DEFAULT_WAIT_TIMEOUT_S = 10.0
+STATS_INTERVAL_NS = 1_000_000_000
+
+
+class HostError(RuntimeError):
+    """The host cannot go on (a lockstep wait timed out, a contract was broken)."""
+
+
+class Stopped(Exception):
+    """A stop was requested (signal) while waiting: leave cleanly."""
+
+
+def percentile(xs: Sequence[float], q: float) -> float:
+    """Nearest-rank percentile (0 for an empty sequence)."""
+    if not xs:
+        return 0.0
+    s = sorted(xs)
+    i = min(len(s) - 1, max(0, round(q / 100.0 * (len(s) - 1))))
+    return float(s[i])
+
+
+@dataclass
+class HostOptions:
+    rig: str
+    runtime: Literal["lockstep", "realtime"] = "lockstep"
+    wait_timeout_s: float = DEFAULT_WAIT_TIMEOUT_S
+    #: realtime: CLOCK_MONOTONIC instant (ns) that is time 0 of the rig's time base
+    t0_ns: int | None = None
+    #: realtime: stop at this time of the time base (None: run until stopped)
+    until_ns: int | None = None
+    stats: bool = True
+    #: realtime without ``t0_ns``: wait for the supervisor's start tick (round 0)
+    wait_start: bool = False
+    start_timeout_s: float = 120.0
+
+    def __post_init__(self) -> None:
+        validate_rig(self.rig)
+        if self.runtime not in ("lockstep", "realtime"):
+            raise ValueError(f"runtime: {self.runtime!r} is not lockstep or realtime")
+        if not self.wait_timeout_s > 0:
+            raise ValueError(f"wait_timeout_s: {self.wait_timeout_s} must be > 0")
+
+
+@dataclass
+class Inbox:
+    """What the zenoh callbacks hand to the host's rounds (guarded by ``cond``)."""
+
+    cond: threading.Condition = field(default_factory=threading.Condition)
+    # (source, topic value) -> {seq: message}
+    data: dict[tuple[str, str], dict[int, Message]] = field(default_factory=dict)
+    # realtime: arrival order of (CLOCK_MONOTONIC arrival ns, topic, message | DecodeError)
+    stream: list[tuple[int, Topic, Message | DecodeError]] = field(default_factory=list)
+    invalid: list[tuple[Topic, DecodeError]] = field(default_factory=list)
+    #: lockstep: messages from sources that are not participants, for the next round
+    external: list[tuple[Topic, Message]] = field(default_factory=list)
+    ticks: list[ClockTick] = field(default_factory=list)
+    dones: dict[tuple[str, int], StepDone] = field(default_factory=dict)
+    stop: bool = False
+
+
+class ServiceHost(ABC):
+    """One core, one Zenoh session. :meth:`run` returns the process exit code."""
+
+    #: Lockstep puts data express (a round waits on each message); realtime batches it.
+    express_data = False
+
+    def __init__(self, core: ServiceCore, session: zenoh.Session, options: HostOptions) -> None:
+        if core.name not in SERVICE_ORDER:
+            raise ValueError(f"core name {core.name!r} is not in SERVICE_ORDER")
+        self.core = core
+        self.session = session
+        self.opt = options
+        self.name = core.name
+        self.order = SERVICE_ORDER.index(core.name)
+        self.inbox = Inbox()
+        self.invalid_count = 0
+        self._pubs: dict[tuple[Topic, str], Any] = {}
+        self._host_seq: dict[str, int] = {}
+        self._now = 0
+        self._next_stats_ns = STATS_INTERVAL_NS
+        #: what the waiting thread waits for (inbox lock held); None: wake always
+        self._waiting: Callable[[], bool] | None = None
+
+    # -- publishing ---------------------------------------------------------------------
+    def _pub(self, topic: Topic, suffix: str = "") -> Any:
+        p = self._pubs.get((topic, suffix))
+        if p is None:
+            k = key(self.opt.rig, topic, suffix) if suffix else key(self.opt.rig, topic)
+            # Express costs a syscall per put per peer; batching holds a message until
+            # the batch leaves. Clock messages always go express: a round waits on them.
+            express = self.express_data or topic in (Topic.CLOCK_DONE, Topic.CLOCK_TICK)
+            p = self.session.declare_publisher(
+                k, congestion_control=zenoh.CongestionControl.BLOCK, express=express)
+            self._pubs[(topic, suffix)] = p
+        return p
+
+    def publish(self, outs: list[Outbound]) -> None:
+        for ob in outs:
+            self._pub(ob.topic, ob.suffix).put(encode(ob.message))
+
+    def _host_msg_seq(self, what: str) -> int:
+        n = self._host_seq.get(what, 0)
+        self._host_seq[what] = n + 1
+        return n
+
+    def publish_error(self, detail: str) -> None:
+        ev = Event(seq=self._host_msg_seq("event"), stamp_ns=self._now, source=self.name,
+                   kind="service_error", severity="error", detail=detail[-4000:])
+        self._pub(Topic.EVENTS).put(encode(ev))
+
+    def _stats_values(self) -> dict[str, float]:
+        v: dict[str, float] = {"invalid": float(self.invalid_count)}
+        for t, n in self.core.rejected.items():
+            v[f"rejected.{t}"] = float(n)
+        self._runtime_stats(v)
+        latencies = getattr(self.core, "link_latencies", None)
+        if callable(latencies):
+            for name, val in dict(latencies()).items():
+                v[f"link.{name}"] = float(val)
+        return v
+
+    @abstractmethod
+    def _runtime_stats(self, v: dict[str, float]) -> None:
+        """Add the runtime's own figures (timer lateness, round waits) to ``v``."""
+
+    def stats(self) -> ServiceStats:
+        return ServiceStats(seq=self._host_msg_seq("stats"), stamp_ns=self._now,
+                            source=self.name, values=self._stats_values(),
+                            notes=(self.opt.runtime,))
+
+    def publish_stats(self) -> None:
+        self._pub(Topic.STATS, self.name).put(encode(self.stats()))
+
+    def maybe_stats(self) -> None:
+        if self.opt.stats and self._now >= self._next_stats_ns:
+            self.publish_stats()
+            self._next_stats_ns = (self._now // STATS_INTERVAL_NS + 1) * STATS_INTERVAL_NS
+
+    # -- receiving ------------------------------------------------------------------------
+    @abstractmethod
+    def _deliver(self, topic: Topic, item: Message | DecodeError, arrival_ns: int) -> None:
+        """(Inbox lock held.) File one decoded input (or its decode error) for the core."""
+
+    @abstractmethod
+    def _accept_tick(self, tick: ClockTick) -> bool:
+        """(Inbox lock held.) Whether ``tick`` goes into the inbox at all."""
+
+    @abstractmethod
+    def _after_arrival(self) -> None:
+        """(Inbox lock held.) Called after every arrival was filed (lockstep pumps rounds)."""
+
+    def _on_input(self, topic: Topic) -> Callable[[zenoh.Sample], None]:
+        cls = TOPIC_TYPES[topic]
+        inbox = self.inbox
+
+        def handle(sample: zenoh.Sample) -> None:
+            # Raw CLOCK_MONOTONIC: t0 may not be known yet (a message can arrive before
+            # the realtime host has seen the start tick); its loop subtracts it.
+            arrival = time.monotonic_ns()
+            item: Message | DecodeError
+            try:
+                item = decode(sample.payload.to_bytes(), cls)
+            except DecodeError as exc:
+                item = exc
+            with inbox.cond:
+                self._deliver(topic, item, arrival)
+                self._notify()
+        return handle
+
+    def _on_tick(self, sample: zenoh.Sample) -> None:
+        try:
+            tick = decode(sample.payload.to_bytes(), ClockTick)
+        except DecodeError as exc:
+            with self.inbox.cond:
+                self.invalid_count += 1
+                self.inbox.invalid.append((Topic.CLOCK_TICK, exc))
+                self.inbox.cond.notify_all()
+            return
+        with self.inbox.cond:
+            if not self._accept_tick(tick):
+                return
+            self.inbox.ticks.append(tick)
+            self._after_arrival()
+            self._notify()
+
+    def _notify(self) -> None:
+        """Wake the waiting thread (inbox lock held) if what it waits for is there.
+
+        Most lockstep arrivals (truth at a host that is not active, a tick for
+        others, the first of two dependencies) complete nothing; waking a thread
+        for them only costs context switches on a loaded machine.
+        """
+        w = self._waiting
+        if w is None or w():
+            self.inbox.cond.notify_all()
+
+    def request_stop(self) -> None:
+        with self.inbox.cond:
+            self.inbox.stop = True
+            self.inbox.cond.notify_all()
+
+    # -- the run ------------------------------------------------------------------------------
+    def _extra_subscriptions(self) -> list[Any]:
+        """Subscribers beyond the inputs and the tick (lockstep: earlier hosts' StepDones)."""
+        return []
+
+    @abstractmethod
+    def _main(self, watcher: LivelinessWatcher) -> None:
+        """The runtime's loop, with the subscribers and the liveliness token in place."""
+
+    def run(self) -> int:
+        rig, s = self.opt.rig, self.session
+        subs = [s.declare_subscriber(key(rig, t), self._on_input(Topic(t)))
+                for t in self.core.inputs]
+        subs.append(s.declare_subscriber(key(rig, Topic.CLOCK_TICK), self._on_tick))
+        subs += self._extra_subscriptions()
+        try:
+            # Subscribers are declared before the token, so whoever sees the token
+            # already routes to them (declarations travel in order on a link).
+            with announce(s, rig, self.name), LivelinessWatcher(s, rig) as watcher:
+                self._main(watcher)
+            return 0
+        except Stopped:
+            return 0
+        except Exception as exc:  # report any failure on the bus, then exit non-zero
+            detail = f"{self.name}: {type(exc).__name__}: {exc}"
+            print(f"service host {detail}\n{traceback.format_exc()}", file=sys.stderr)
+            try:
+                self.publish_error(detail)
+            except Exception as exc2:  # the session itself may be gone
+                print(f"service host {self.name}: could not publish the error: {exc2}",
+                      file=sys.stderr)
+            return 1
+        finally:
+            for sub in subs:
+                sub.undeclare()

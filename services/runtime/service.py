@@ -1,0 +1,63 @@
+"""The child side of a networked run: one service core in this process.
+
+``forcehil service NAME`` (and each container of the compose file) ends here:
+build the core of the scenario, open a session, host it in the runtime asked
+for, and stop cleanly on SIGTERM / SIGINT.
+"""
+
+from __future__ import annotations
+
+import signal
+from collections.abc import Callable
+from typing import Literal
+
+import zenoh
+
+from services.assembly import build_core
+from services.config.scenario import Scenario
+from services.core import ServiceCore
+from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S, HostOptions, ServiceHost
+from services.runtime.lockstep_host import LockstepHost
+from services.runtime.realtime import RealtimeHost
+from services.runtime.zenoh_session import ZenohOptions, open_session
+
+__all__ = ["make_host", "on_stop_signals", "run_core"]
+
+
+def make_host(core: ServiceCore, session: zenoh.Session, options: HostOptions) -> ServiceHost:
+    """The host of ``options.runtime`` for ``core``."""
+    if options.runtime == "lockstep":
+        return LockstepHost(core, session, options)
+    return RealtimeHost(core, session, options)
+
+
+def on_stop_signals(stop: Callable[[], None]) -> None:
+    """Call ``stop`` on SIGTERM and SIGINT (the launcher stops children by SIGTERM)."""
+    def handler(signum: int, frame: object) -> None:
+        stop()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+
+
+def run_core(name: str, s: Scenario, runtime: Literal["lockstep", "realtime"],
+             zenoh_options: ZenohOptions, *, t0_ns: int | None = None,
+             wait_timeout_s: float = DEFAULT_WAIT_TIMEOUT_S) -> int:
+    """Host core ``name`` of ``s`` until the run ends; returns the exit status.
+
+    Realtime without ``t0_ns`` waits for the supervisor's start tick, which
+    carries the rig's time 0.
+    """
+    core = build_core(name, s, runtime)
+    opts = HostOptions(
+        rig=s.rig,
+        runtime=runtime,
+        wait_timeout_s=wait_timeout_s,
+        t0_ns=t0_ns,
+        until_ns=s.duration_ns if runtime == "realtime" else None,
+        wait_start=runtime == "realtime" and t0_ns is None,
+    )
+    with open_session(zenoh_options) as session:
+        host = make_host(core, session, opts)
+        on_stop_signals(host.request_stop)
+        return host.run()

@@ -1,0 +1,60 @@
+"""``python -m tests.support.host_main``: one toy (or any) core in its own process.
+
+The tests' way to start a host on a core that no scenario builds: ``--factory
+MODULE:CALLABLE --kwargs JSON`` makes the core; the product's own children are
+started as ``forcehil service NAME`` (services.runtime.service).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+from collections.abc import Callable, Sequence
+
+from services.apps.zenoh_flags import add_zenoh_args, zenoh_options
+from services.core import ServiceCore
+from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S, HostOptions
+from services.runtime.service import make_host, on_stop_signals
+from services.runtime.zenoh_session import from_env, open_session
+
+
+def load_factory(spec: str) -> Callable[..., ServiceCore]:
+    """``module:callable`` -> the callable."""
+    mod, sep, attr = spec.partition(":")
+    if not sep or not mod or not attr:
+        raise ValueError(f"--factory: {spec!r} is not MODULE:CALLABLE")
+    fn = getattr(importlib.import_module(mod), attr)
+    if not callable(fn):
+        raise ValueError(f"--factory: {spec!r} is not callable")
+    return fn  # type: ignore[no-any-return]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="test service host: one core over Zenoh")
+    ap.add_argument("--factory", required=True, help="MODULE:CALLABLE returning the core")
+    ap.add_argument("--kwargs", default="{}", help="JSON object of factory keyword arguments")
+    ap.add_argument("--rig", default=None, help="rig name (default $FORCEHIL_RIG)")
+    ap.add_argument("--runtime", choices=("lockstep", "realtime"), default="lockstep")
+    ap.add_argument("--wait-timeout-s", type=float, default=DEFAULT_WAIT_TIMEOUT_S)
+    ap.add_argument("--t0-ns", type=int, default=None,
+                    help="realtime: CLOCK_MONOTONIC ns of time 0 shared by the rig")
+    ap.add_argument("--until-ns", type=int, default=None, help="realtime: stop at this time")
+    add_zenoh_args(ap)
+    a = ap.parse_args(argv)
+    rig = a.rig or from_env()[0]
+    if rig is None:
+        print("host_main: no rig: pass --rig or set FORCEHIL_RIG", file=sys.stderr)
+        return 2
+    core = load_factory(a.factory)(**json.loads(a.kwargs))
+    opts = HostOptions(rig=rig, runtime=a.runtime, wait_timeout_s=a.wait_timeout_s,
+                       t0_ns=a.t0_ns, until_ns=a.until_ns)
+    with open_session(zenoh_options(a)) as session:
+        host = make_host(core, session, opts)
+        on_stop_signals(host.request_stop)
+        return host.run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
