@@ -7,14 +7,13 @@ checks the file is current, so the document cannot drift from the code.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import inspect
 import sys
 from pathlib import Path
 
 from protocol.codec import encode, wire_fields
-from protocol.keys import TOPIC_TYPES, Topic
+from protocol.keys import RECORDER_COUNTS, TOPIC_TYPES, Topic
 from protocol.messages import (
     ClockTick,
     Event,
@@ -181,7 +180,12 @@ def render() -> str:
         pub, sub = who[topic]
         k = f"forcehil/<rig>/{topic.value}{suffix}"
         parts.append(f"| `{k}` | `{cls.TYPE}` ({cls.__name__}) | {pub} | {sub} |")
-    parts += ["", "Liveliness tokens: `forcehil/<rig>/alive/<service>`.", "", "## Messages", ""]
+    parts += ["", "Liveliness tokens: `forcehil/<rig>/alive/<service>`.", "",
+              f"The recorder answers a Zenoh get on `forcehil/<rig>/{RECORDER_COUNTS}` with a "
+              "MessagePack map `{\"counts\": {key: messages recorded}, \"invalid\": "
+              "{key: undecodable payloads}, \"alive\": [services it sees]}` (the launcher "
+              "starts a run once the recorder sees every service, and ends it once the "
+              "recorder holds every message).", "", "## Messages", ""]
     for cls, example in EXAMPLES.items():
         docs = _field_docs(cls)
         summary = (inspect.getdoc(cls) or "").split("\n\n")[0].replace("\n", " ")
@@ -221,10 +225,14 @@ def write(path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--write", action="store_true", help="update protocol/PROTOCOL.md in place")
-    args = p.parse_args(argv)
-    if args.write:
+    """``python -m protocol.docgen [--write]``: print the generated part, or (``--write``)
+    update protocol/PROTOCOL.md in place. (No argparse: the protocol package stays
+    free of the applications' concerns.)"""
+    args = sys.argv[1:] if argv is None else argv
+    if args not in ([], ["--write"]):
+        print("usage: python -m protocol.docgen [--write]", file=sys.stderr)
+        return 2
+    if args:
         write(Path(__file__).with_name("PROTOCOL.md"))
     else:
         sys.stdout.write(render() + "\n")

@@ -34,6 +34,7 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    # Long: one declaration per subcommand, in --help order; read top to bottom.
     from services.apps.zenoh_flags import add_zenoh_args
     from services.core import SERVICE_ORDER
 
@@ -205,13 +206,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _validate_command(args: argparse.Namespace) -> int:
+    from services.config.validate import validate_file
+
+    print(validate_file(args.file, list(args.set)))
+    return 0
+
+
 def _command(name: str) -> Callable[[argparse.Namespace], int]:
     # Imported lazily so `forcehil --help` and `validate` stay fast and never
     # load pybullet or zenoh.
     if name == "validate":
-        from services.config.validate import validate_command
-
-        return validate_command
+        return _validate_command
     if name == "run":
         from services.apps.run_cmd import run_command
 

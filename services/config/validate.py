@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 from typing import Any
 
 from services.config.typed import ConfigError, build
 
-__all__ = ["validate_command", "validate_file"]
+__all__ = ["validate_file"]
 
 
 def validate_file(path: str, overrides: list[str] | None = None) -> str:
@@ -72,6 +71,3 @@ def validate_file(path: str, overrides: list[str] | None = None) -> str:
     )
 
 
-def validate_command(args: argparse.Namespace) -> int:
-    print(validate_file(args.file, list(args.set)))
-    return 0

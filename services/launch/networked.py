@@ -47,8 +47,8 @@ from services.launch.supervise import CONTROLLER_GRACE_S
 from services.recorder.outputs import finish_run
 from services.runtime.external import ExternalController
 from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S, HostOptions
+from services.runtime.local_host import LocalHost, local_hosts
 from services.runtime.lockstep import ClockMaster, LockstepSummary
-from services.runtime.lockstep_host import LocalHost, local_hosts
 from services.runtime.participants import InProcessParticipant, LockstepError, spec_of
 from services.runtime.zenoh_session import (
     LivelinessWatcher,

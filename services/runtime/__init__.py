@@ -13,8 +13,9 @@ from services.runtime.inprocess import (
     RuntimeContractError,
     run_inprocess,
 )
+from services.runtime.local_host import LocalHost, local_hosts
 from services.runtime.lockstep import ClockMaster, LockstepSummary
-from services.runtime.lockstep_host import LocalHost, LockstepHost, local_hosts
+from services.runtime.lockstep_host import LockstepHost
 from services.runtime.participants import LockstepError, ParticipantSpec, spec_of
 from services.runtime.realtime import RealtimeHost
 from services.runtime.zenoh_session import (

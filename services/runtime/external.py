@@ -130,8 +130,13 @@ class ExternalController(InProcessParticipant):
         published = {Topic.COMMAND.value: self._forwarded - 1} if self._forwarded else {}
         return LocalDone(-1, published)
 
-    def finish(self, t_ns: int) -> None:
-        """Nothing to flush: the process's own messages reach the recorder directly."""
+    def finish(self, t_ns: int) -> dict[str, int]:
+        """Hand over the rejected payloads that came after the last reply, so the robot
+        server counts every one (valid commands then would find no round to act in)."""
+        with self._cond:
+            rest, self._arrived = self._arrived, []
+        self._hand_over([a for a in rest if isinstance(a[0], DecodeError)])
+        return {Topic.COMMAND.value: self._forwarded - 1} if self._forwarded else {}
 
     @property
     def rejected(self) -> int:

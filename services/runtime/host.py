@@ -184,6 +184,10 @@ class ServiceHost(ABC):
                             source=self.name, values=self._stats_values(),
                             notes=(self.opt.runtime,))
 
+    def published_stats_count(self) -> int:
+        """``ServiceStats`` messages this host has published."""
+        return self._host_seq.get("stats", 0)
+
     def publish_stats(self) -> None:
         self._pub(Topic.STATS, self.name).put(encode(self.stats()))
 

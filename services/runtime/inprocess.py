@@ -100,6 +100,9 @@ def run_inprocess(
     check_contract: bool = True,
 ) -> InprocessSummary:
     """Run ``cores`` from ``start_ns`` to ``until_ns`` (inclusive); see the module doc."""
+    # Long: the reference scheduler is one loop over the run's shared state
+    # (pending deliveries, wake-ups, pass counters) with its contract checks beside the rules
+    # they guard; split up, the same-instant rules would be spread over several functions.
     if until_ns < start_ns:
         raise ValueError(f"until_ns {until_ns} is before start_ns {start_ns}")
     ordered = order_cores(cores)

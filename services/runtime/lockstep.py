@@ -289,6 +289,9 @@ class ClockMaster:
 
     def _plan(self, pub_tick: Any) -> Generator[tuple[int, Sequence[str], float, int],
                                                 dict[str, StepDone], LockstepSummary]:
+        # Long: one generator over the run's shared state (counts, consumed seqs,
+        # wake-ups): it yields at each remote wait, so the plan survives being resumed from a
+        # zenoh callback; its helpers are closures over that state, not methods.
         parts = self.parts
         names = [p.name for p in parts]
         bit = {p.name: 1 << SERVICE_ORDER.index(p.name) for p in parts}
@@ -459,8 +462,11 @@ class ClockMaster:
             summary.passes += 1
         self._tick(pub_tick, T, {}, dict(counts), stop=True)
         summary.ticks_sent += 1
-        for lp in local.values():
-            lp.finish(T)
+        # Later participants first: a stand-in hands what it still holds to the
+        # host it feeds, which then counts it in its final statistics.
+        for name in reversed(list(local)):
+            for topic, last in local[name].finish(T).items():
+                counts[f"{name}/{topic}"] = last
         summary.wall_s = time.perf_counter() - t0_wall
         summary.remote_wait_s = self._remote_wait_s
         summary.published = {k: v + 1 for k, v in counts.items()}

@@ -117,5 +117,6 @@ class InProcessParticipant(ABC):
         (``"<producer>/<topic>" -> last seq``), then a due timer; report like a host."""
 
     @abstractmethod
-    def finish(self, t_ns: int) -> None:
-        """The run is over at ``t_ns`` (final statistics)."""
+    def finish(self, t_ns: int) -> dict[str, int]:
+        """The run is over at ``t_ns`` (final statistics); returns what it has published
+        by then, topic -> last seq, like a round's ``published``."""

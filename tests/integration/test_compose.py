@@ -22,6 +22,7 @@ import yaml
 
 from services.recorder.mcap_writer import read_recording
 from services.runtime.zenoh_session import ZenohOptions, free_tcp_endpoint, open_session
+from tests.support.tools import require_tool
 
 pytestmark = pytest.mark.integration
 
@@ -35,8 +36,7 @@ RIG_SERVICES = ("plant", "ft_sensor", "robot_server", "recorder", "supervisor")
 
 
 def compose_config(env: dict[str, str], *overrides: Path) -> dict:
-    exe = shutil.which("docker-compose")
-    assert exe, "docker-compose is not installed (.ci/run installs Debian's docker-compose)"
+    exe = require_tool("docker-compose", "docker-compose")
     files = [a for f in (COMPOSE, *overrides) for a in ("-f", str(f))]
     res = subprocess.run([exe, *files, "config"], capture_output=True, text=True,
                          env=env, cwd=ROOT, timeout=60, check=False)

@@ -7,8 +7,9 @@ and connecting to the plant's endpoint; gossip builds the mesh, so every message
 between the two groups crosses the veth. Realtime works across namespaces because
 they share the host's CLOCK_MONOTONIC (the start tick carries t0 on it).
 
-Needs root and ``ip netns`` (iproute2): without them the test fails (CI runs as
-root), it is never skipped. The namespaces (and with them the veth pair) are removed
+Needs root and ``ip netns`` (iproute2): without them it is skipped with one line
+saying so, except under ``CI=true``, where it fails (CI runs as root and
+installs iproute2; tests/support/tools.py). The namespaces (and with them the veth pair) are removed
 at the end, also on failure; processes are ended by PID.
 """
 
@@ -17,7 +18,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -30,6 +30,7 @@ import pytest
 from protocol import Event, GroundTruth, RobotState, VelocityCommand, WrenchSample
 from services.config.scenario import dump_scenario, load_scenario
 from services.recorder.mcap_writer import read_recording
+from tests.support.tools import require_root, require_tool
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -53,10 +54,8 @@ def _ip(*args: str) -> None:
 
 @pytest.fixture
 def hosts() -> Iterator[Hosts]:
-    if os.geteuid() != 0:
-        pytest.fail("test_netns needs root to create network namespaces (CI runs as root)")
-    if shutil.which("ip") is None:
-        pytest.fail("test_netns needs iproute2's `ip` (apt-get install -y iproute2)")
+    require_root("test_netns creates network namespaces (CI runs as root)")
+    require_tool("ip", "iproute2")
     tag = f"{os.getpid() % 100000}"
     h = Hosts(a=f"fhA{tag}", b=f"fhB{tag}")
     va, vb = f"fhva{tag}", f"fhvb{tag}"  # interface names: at most 15 characters

@@ -5,7 +5,15 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from protocol import MESSAGE_TYPES, TOPIC_TYPES, Topic, decode, key, liveliness_key
+from protocol import (
+    MESSAGE_TYPES,
+    RECORDER_COUNTS,
+    TOPIC_TYPES,
+    Topic,
+    decode,
+    key,
+    liveliness_key,
+)
 from protocol.codec import wire_fields
 from protocol.docgen import BEGIN, END, EXAMPLES, render
 
@@ -27,7 +35,7 @@ def test_every_key_documented() -> None:
     documented = set(
         re.findall(r"`forcehil/<rig>/([a-z_/]+?)(?:/<service>)?`", section.split("## Messages")[0])
     )
-    assert documented - {"alive"} == {t.value for t in Topic}
+    assert documented - {"alive"} == {t.value for t in Topic} | {RECORDER_COUNTS}
 
 
 def test_every_field_documented_with_meaning() -> None:

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
+from typing import Any
 
 import pytest
 
+from protocol import TOPIC_TYPES, Topic, decode, encode
 from services.runtime import ClockMaster, HostOptions, LockstepError, local_hosts, spec_of
+from services.runtime.external import ExternalController
 from services.runtime.zenoh_session import (
-    LivelinessWatcher,
     ZenohOptions,
     free_tcp_endpoint,
     open_session,
@@ -122,35 +125,44 @@ def test_killed_participant_fails_the_master_loudly() -> None:
         rec.close()
 
 
-def test_external_controller_is_waited_for() -> None:
-    # The controller runs as a realtime (clock-unaware) process; the robot host
-    # waits for its reply to each sample before its own timer.
+def test_external_controller_gets_the_builtin_instants() -> None:
+    # The emulated toy hardware beside the master, the controller outside it: a plain
+    # Zenoh session answering each sample (one subscriber, in arrival order, with
+    # now = the message's stamp) behind an ExternalController stand-in gives the
+    # in-process recording of the built-in toy controller.
     rig = f"ext{os.getpid()}"
     ep = free_tcp_endpoint()
-    cores = [c for c in toy_set() if c.name != "controller"]
-    cmds = _start_rig(rig, ep, extra={"robot_server": ["--await-external-reply"]},
-                      runtime={"controller": "realtime"})
-    with open_session(ZenohOptions(listen=(ep,))) as s, start_hosts(cmds, env=ENV) as procs:
+    until = 500 * MS
+    ref = inprocess_streams(rig, 8, 50, until)
+    hw = [c for c in toy_set() if c.name != "controller"]
+    law = next(c for c in toy_set() if c.name == "controller")
+    with open_session(ZenohOptions(listen=(ep,))) as s, \
+            open_session(ZenohOptions(connect=(ep,))) as ctl:
         rec = Recorder(s, rig)
-        # the external controller is no participant: nobody waits for it to be
-        # subscribed, so a slow start (loaded machine) would miss the first sample
-        with LivelinessWatcher(s, rig) as w:
-            assert w.wait_for(["controller"], 60.0)
-        summ = ClockMaster(s, rig, [spec_of(c) for c in cores], 500 * MS,
-                           round_timeout_s=20.0).run()
-        assert rec.wait_counts({f"forcehil/{rig}/robot/command": 11}, 20.0)
-        for n in ("plant", "ft_sensor", "robot_server"):
-            assert procs[n].proc.wait(20) == 0
-        data = rec.data()
-        cmds_seen = data[f"forcehil/{rig}/robot/command"]
-        assert [c.in_reply_to for c in cmds_seen] == list(range(11))  # type: ignore[attr-defined]
-        # the robot applied each answer before its next control tick: each state
-        # after a sample instant reports the command answering it
-        states = data[f"forcehil/{rig}/robot/state"]
-        for st in states:
-            t = st.stamp_ns
-            if t % (50 * MS) != 0 and t > 50 * MS:
-                want = t // (50 * MS)  # index of the latest sample before t
-                assert st.last_command_seq == want  # type: ignore[attr-defined]
-        assert summ.final_ns == 500 * MS
+        pub = ctl.declare_publisher(f"forcehil/{rig}/robot/command")
+
+        def answer(sample: Any) -> None:
+            k = str(sample.key_expr).split("/", 2)[2]
+            if k in (Topic.WRENCH.value, Topic.ROBOT_STATE.value):
+                m = decode(sample.payload.to_bytes(), TOPIC_TYPES[Topic(k)])
+                for ob in law.on_message(Topic(k), m, m.stamp_ns):
+                    pub.put(encode(ob.message))
+
+        sub = ctl.declare_subscriber(f"forcehil/{rig}/*/*", answer)
+        local = local_hosts(hw, s, lambda c: HostOptions(rig=rig, wait_timeout_s=20.0))
+        robot = next(h for h in local if h.spec.name == "robot_server")
+        ext = ExternalController(s, rig, spec_of(law),
+                                 robot.proxied_by("controller", Topic.COMMAND), timeout_s=20.0)
+        with contextlib.ExitStack() as stack:
+            for lp in (*local, ext):
+                stack.enter_context(lp)  # type: ignore[arg-type]
+            ClockMaster(s, rig, [], until, local=[*local, ext]).run()
+        n_cmd = len(ref[f"forcehil/{rig}/robot/command"])
+        assert rec.wait_counts({f"forcehil/{rig}/robot/command": n_cmd}, 20.0)
+        got = rec.data()
+        sub.undeclare()
         rec.close()
+    for k in ref:
+        if "/clock/" in k or "/stats/" in k:
+            continue
+        assert got[k] == ref[k], k

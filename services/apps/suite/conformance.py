@@ -208,6 +208,8 @@ def check_controller(
     log_path: str | None = None,
 ) -> ConformanceReport:
     """Run the conformance checks of the module doc against ``cmd``."""
+    # Long: the checks share one session, one sample publisher and the
+    # processes they start; each phase is a nested function over that state, read in order.
     import zenoh
 
     from protocol import Topic, WrenchSample, encode, key, liveliness_key

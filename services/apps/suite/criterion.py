@@ -154,6 +154,8 @@ def judge(
     criterion: StabilityCriterion = DEFAULT_CRITERION,
 ) -> Verdict:
     """The verdict of one pressing-force trace (times in s, forces in N)."""
+    # Long: one verdict from one run's metrics, rule after rule in the order
+    # docs/suite.md states them.
     t = np.asarray(t_s, dtype=float)
     f = np.asarray(F_N, dtype=float)
     if t.shape != f.shape or t.ndim != 1:

@@ -76,6 +76,8 @@ def run_suite(
     axes: Sequence[str] | None = None,
 ) -> SuiteResult:
     """Run the suite on ``runner``'s scenario. ``axes`` limits the 1-D sweeps."""
+    # Long: plans every sweep and bisection up front and runs them in one pool;
+    # the phases share the pool and the results.
     t0 = time.monotonic()
     extra: dict[str, list[float]] = {}
     for req in requirements:

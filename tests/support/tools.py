@@ -1,0 +1,37 @@
+"""System tools some integration tests need beyond Python (docker-compose, iproute2).
+
+``scripts/test.sh`` installs them where it can (root with apt-get). Where it
+cannot, a test that needs one is skipped with one line naming the tool and the
+command that installs it, except under ``CI=true``, where a missing tool is a
+failure: CI must keep running those tests.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+
+import pytest
+
+__all__ = ["require_root", "require_tool"]
+
+
+def _missing(what: str) -> None:
+    if os.environ.get("CI", "").lower() == "true":
+        pytest.fail(f"{what} (CI=true: a missing tool fails the run)")
+    pytest.skip(what)
+
+
+def require_tool(exe: str, package: str) -> str:
+    """The path of ``exe``; skip (fail under CI) naming the Debian package otherwise."""
+    path = shutil.which(exe)
+    if path is None:
+        _missing(f"{exe} is not installed: sudo apt-get install -y {package} "
+                 "(bash scripts/test.sh installs it when run as root)")
+    assert path is not None
+    return path
+
+
+def require_root(why: str) -> None:
+    if os.geteuid() != 0:
+        _missing(f"needs root: {why}")
