@@ -12,7 +12,10 @@ from dataclasses import dataclass, field
 from services.links.config import LinkConfig
 from services.robot_server.kinematics import IkConfig
 
-__all__ = ["RobotServerConfig", "WorkspaceBox"]
+__all__ = ["FORCE_LIMIT_SOURCES", "RobotServerConfig", "WorkspaceBox"]
+
+#: What the force limit can watch (``RobotServerConfig.force_limit_source``).
+FORCE_LIMIT_SOURCES: tuple[str, ...] = ("contact", "sensor")
 
 
 def _positive(name: str, value: float) -> None:
@@ -62,8 +65,14 @@ class RobotServerConfig:
     default_watchdog_ms: start-up grace: without a first valid command by then
         the robot watchdog-stops.
     max_watchdog_ms: cap on a command's own ``watchdog_ns``.
-    force_limit_N: protective stop when |force| of the true contact wrench
-        exceeds this (N).
+    force_limit_N: protective stop when the watched force magnitude exceeds
+        this (N).
+    force_limit_source: which force the limit watches. ``contact``: |force| of
+        the true contact wrench at every physics step (the published truths and
+        the steps between them), i.e. an ideal joint-torque estimate of the
+        contact force; ``sensor``: |force| of each F/T ``WrenchSample`` as the
+        robot server receives it (the sensor's period, filter, noise and
+        latency). Either way a trip acts at the next control tick.
     workspace: the TCP box; leaving it (or driving further out) is a
         protective stop.
     reenable_hold_ms: a protective stop is cleared by zero-twist commands held
@@ -85,6 +94,7 @@ class RobotServerConfig:
     default_watchdog_ms: float = 1000.0
     max_watchdog_ms: float = 1000.0
     force_limit_N: float = 50.0
+    force_limit_source: str = "contact"
     workspace: WorkspaceBox = field(default_factory=WorkspaceBox)
     reenable_hold_ms: float = 500.0
     orientation_hold_gain_per_s: float = 2.0
@@ -105,6 +115,9 @@ class RobotServerConfig:
         if self.reject_speed_factor < 1.0:
             raise ValueError("reject_speed_factor: must be >= 1 "
                              "(1 rejects every over-limit command)")
+        if self.force_limit_source not in FORCE_LIMIT_SOURCES:
+            raise ValueError(f"force_limit_source: {self.force_limit_source!r} is not one of "
+                             f"{', '.join(FORCE_LIMIT_SOURCES)}")
         _nonneg("reenable_hold_ms", self.reenable_hold_ms)
         _nonneg("orientation_hold_gain_per_s", self.orientation_hold_gain_per_s)
 

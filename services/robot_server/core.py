@@ -155,6 +155,8 @@ class RobotServerCore(ServiceCore):
         #: re-enable in over-limit contact the force at that moment (may back
         #: off, may not push harder) until the force falls below the limit.
         self._force_trip_N = config.force_limit_N
+        #: The limit watches the true contact force (else the F/T samples).
+        self._watch_contact = config.force_limit_source == "contact"
         self._outside_sign = np.zeros(3)
         self._q_ref: np.ndarray | None = None
         self._zero_since_ns: int | None = None
@@ -202,6 +204,10 @@ class RobotServerCore(ServiceCore):
         if topic is Topic.WRENCH and isinstance(message, WrenchSample):
             if _is_int(message.seq):
                 self._latest_sample_seq = max(self._latest_sample_seq, message.seq)
+            if not self._watch_contact and _finite_vec(message.force_N, 3):
+                force = math.hypot(*message.force_N)
+                self._latest_force_N = force
+                self._observe_force(force)
             return []
         return self._reject(topic, "wrong_type", "message",
                             f"{type(message).__name__} on {topic.value}", now_ns)
@@ -312,20 +318,17 @@ class RobotServerCore(ServiceCore):
                                 f"ground truth with non-finite or wrong-size fields "
                                 f"({n} joints expected)", now_ns)
         self._truth = truth
-        force = math.hypot(*truth.wrench_base[:3])
-        self._latest_force_N = force
-        # Steps between published truths (their wrenches come in the sensor frame;
-        # the magnitude is frame-free): a spike between them still trips.
-        tr = truth.wrench_trace
-        for i in range(0, len(tr) - 5, 6):
-            f_i = math.hypot(tr[i], tr[i + 1], tr[i + 2])
-            if f_i > force:
-                force = f_i
-        if force <= self.config.force_limit_N:
-            self._force_trip_N = self.config.force_limit_N
-        if force > self._force_trip_N:
-            # Kept until the tick, so a spike between ticks still trips.
-            self._max_force_N = max(self._max_force_N, force)
+        if self._watch_contact:
+            force = math.hypot(*truth.wrench_base[:3])
+            self._latest_force_N = force
+            # Steps between published truths (their wrenches come in the sensor frame;
+            # the magnitude is frame-free): a spike between them still trips.
+            tr = truth.wrench_trace
+            for i in range(0, len(tr) - 5, 6):
+                f_i = math.hypot(tr[i], tr[i + 1], tr[i + 2])
+                if f_i > force:
+                    force = f_i
+            self._observe_force(force)
         # Per-axis float comparisons: same result as the numpy where() chain, without
         # three array allocations per GroundTruth. Inside the box nothing changes.
         p = truth.tool_position_m
@@ -339,6 +342,14 @@ class RobotServerCore(ServiceCore):
                     sign[i] = -1.0
             self._outside_sign = np.array(sign)
         return []
+
+    def _observe_force(self, force: float) -> None:
+        """One reading of the watched force (``force_limit_source``): latch a trip."""
+        if force <= self.config.force_limit_N:
+            self._force_trip_N = self.config.force_limit_N
+        if force > self._force_trip_N:
+            # Kept until the tick, so a spike between ticks still trips.
+            self._max_force_N = max(self._max_force_N, force)
 
     # -- the control tick ------------------------------------------------------------
     def _protect(self, now_ns: int, why: str, detail: str, **values: float) -> list[Outbound]:
@@ -391,10 +402,11 @@ class RobotServerCore(ServiceCore):
             else (now_ns - self._last_tick_ns) / _NS_PER_S
         self._last_tick_ns = now_ns
         if self.mode == "running":
-            target, accel = self.target_twist, self.accel
+            twist = self.shaper.step(self.target_twist, self.accel, dt_s).copy()
         else:
-            target, accel = np.zeros(6), self.config.stop_decel_m_s2
-        twist = self.shaper.step(target, accel, dt_s).copy()
+            # A stop is the robot's own braking of its actual motion (not a target
+            # through the speedl lag): docs/robot_server.md "Stop model".
+            twist = self.shaper.brake(self.config.stop_decel_m_s2, dt_s).copy()
         truth = self._truth
         if truth is None:
             # No joint state yet: hold the joints still.

@@ -87,9 +87,12 @@ class VelocityShaper:
         self.lag_state = np.zeros(6)
         #: Mean lag output over the coming tick: what the joints are driven with.
         self.output = np.zeros(6)
+        #: The last tick was a stop's braking tick (lag_state is then the actual velocity).
+        self._braking = False
 
     def step(self, target: np.ndarray, accel: float, dt_s: float) -> np.ndarray:
         """Advance one tick of ``dt_s`` toward ``target`` at ``accel``; returns the output twist."""
+        self._braking = False
         if self.T_R_s > 0.0:
             a = math.exp(-dt_s / self.T_R_s)
             self.lag_state = a * self.lag_state + (1.0 - a) * self.tracked
@@ -108,6 +111,44 @@ class VelocityShaper:
                 and _norm(self.lag_state[3:]) <= rest:
             self.lag_state[:] = 0.0
             self.output[:] = 0.0
+        return self.output
+
+    def brake(self, decel: float, dt_s: float) -> np.ndarray:
+        """One tick of a stop: the actual velocity brakes to zero at ``decel``, bypassing T_R.
+
+        A protective or watchdog stop is the robot's own braking motion, not one
+        more target through the speedl lag. The actual velocity is the lag output
+        ``v(t_k)`` at this tick (the lag is advanced over the elapsed tick first,
+        unless that tick already braked); from there the linear part loses
+        ``decel * dt`` of its norm per tick, along its direction, and so does the
+        angular part (in rad/s). The twist sent to the joints is the exact mean
+        of that ramp over the tick, so the tool travels ``|v|^2 / (2 decel)``
+        from the stop's first tick. ``tracked`` follows the braked velocity, so a
+        run that resumes (a watchdog stop ended by a valid command) continues
+        from the actual velocity with no jump.
+        """
+        if not self._braking and self.T_R_s > 0.0:
+            a = math.exp(-dt_s / self.T_R_s)
+            self.lag_state = a * self.lag_state + (1.0 - a) * self.tracked
+        self._braking = True
+        v0 = self.lag_state
+        step = decel * dt_s
+        end = np.zeros(6)
+        mean = np.zeros(6)
+        for sl in (slice(0, 3), slice(3, 6)):
+            part = v0[sl]
+            n = _norm(part)
+            if n == 0.0:
+                continue
+            if n > step:
+                end[sl] = part * (1.0 - step / n)
+                mean[sl] = 0.5 * (part + end[sl])
+            else:
+                # Comes to rest inside this tick: the distance n^2 / (2 decel) over dt.
+                mean[sl] = part * (n / (2.0 * step))
+        self.lag_state = end
+        self.tracked = end.copy()
+        self.output = mean
         return self.output
 
     @property

@@ -135,7 +135,10 @@ def test_watchdog_stop_within_one_period_then_decelerates_at_the_limit() -> None
         drops = -np.diff([v for t, v in vx if t >= t_stop - PERIOD])
         assert np.all(drops <= 1.5 * 0.008 + 1e-12)
         if T_R == 0.0:
-            np.testing.assert_allclose(drops[:5], 1.5 * 0.008, rtol=1e-9)
+            # The joints get the mean of the braking ramp over each tick: half a
+            # tick's change on the first, a full one on the next.
+            assert drops[0] == pytest.approx(0.5 * 1.5 * 0.008, rel=1e-9)
+            np.testing.assert_allclose(drops[1:5], 1.5 * 0.008, rtol=1e-9)
         assert after[-1] == 0.0
         modes = {s.mode for s in rig.states() if s.measured_ns > t_stop}
         assert modes == {"watchdog_stop"}
