@@ -7,15 +7,24 @@ normal, positive when the tool presses: ``F_p = -(force_N · n_sensor)``, where
 ``F_p = -force_N[2]`` (the surface pushes back along -z). Pass another
 ``normal_sensor`` for other mountings.
 
+Safety (``safety`` in the report): per physics step from GroundTruth (its
+``wrench_trace`` carries the steps between published truths), the time the
+force magnitude spends above the robot's force limit and the time the true
+pressing force spends above 2·F_d; per robot stop, the tool's speed when it
+began, its travel and the peak force until the robot ran again. See
+``docs/metrics.md``.
+
 Statistics (paper eq. 34) over the steady window ``t >= steady_from_s``:
 mean ``F̄_p``, sample standard deviation ``s_p`` (n-1), and maximum ``F_pmax``.
 The peak is over the whole run (the contact overshoot lives before the steady
 window). Times are seconds on the run's time base minus ``t0_ns`` (0 for the
 simulated time bases; a realtime launcher records its start as ``t0_ns``).
 
-settle time: the earliest sample time after which every sample satisfies
-``|F_p - F_d| <= settle_band_N`` (default 0.5 N); ``None`` if the last sample
-is outside the band. contact time: the first sample with
+settle time: the earliest sample time after which the trailing moving mean
+of F_p over ``settle_window_s`` (default 1 s) stays within ``settle_band_N``
+(default 0.5 N) of F_d to the end; ``None`` if the last mean is outside.
+The mean keeps sensor noise (std 0.15-0.45 N) from crossing the band at
+random; ``settle_time_raw_s`` is the same on the raw samples. contact time: the first sample with
 ``F_p >= contact_threshold_N`` (default 1 N); the ground-truth contact time
 (first ``GroundTruth.contact``) is reported alongside when truth was recorded.
 """
@@ -40,17 +49,26 @@ from services.recorder.mcap_writer import SCENARIO_METADATA, RecordedMessage, Re
 __all__ = [
     "DEFAULT_CONTACT_THRESHOLD_N",
     "DEFAULT_SETTLE_BAND_N",
+    "DEFAULT_SETTLE_WINDOW_S",
     "STOP_KINDS",
     "ForceStats",
     "compute_metrics",
     "force_statistics",
+    "moving_mean",
     "pressing_force",
+    "safety_report",
     "settle_time",
+    "time_above",
     "true_pressing_force",
+    "truth_steps",
     "write_metrics",
 ]
 
 DEFAULT_SETTLE_BAND_N = 0.5
+#: Trailing moving-mean window (s) the settle band is applied to.
+DEFAULT_SETTLE_WINDOW_S = 1.0
+#: Robot events that end a stop (the robot runs again).
+_RESUME_KINDS = ("reenabled", "running")
 DEFAULT_CONTACT_THRESHOLD_N = 1.0
 #: Event kinds reported as stops (the robot stopped or the run failed).
 STOP_KINDS: tuple[str, ...] = ("watchdog_stop", "protective_stop", "run_failed")
@@ -129,6 +147,44 @@ def true_pressing_force(
     return t, f, c
 
 
+def truth_steps(
+    items: Iterable[RecordedMessage | Message],
+    *,
+    normal_sensor: Sequence[float] = (0.0, 0.0, 1.0),
+    t0_ns: int = 0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(times_s, |F| N, F_p N) at every physics step the GroundTruth messages cover.
+
+    A GroundTruth's ``wrench_trace`` holds the sensor-frame wrench of each step
+    since the previous one (evenly spaced between the two ``sim_ns``); the
+    force magnitude is frame-free and F_p is taken along ``normal_sensor``.
+    Trace steps of the first truth (no previous instant) are left out.
+    """
+    n = _unit(normal_sensor)
+    truths: dict[int, GroundTruth] = {}
+    for m in _messages(items):
+        if isinstance(m, GroundTruth):
+            truths.setdefault(m.sim_ns, m)
+    times: list[np.ndarray] = []
+    forces: list[np.ndarray] = []
+    prev: int | None = None
+    for k in sorted(truths):
+        m = truths[k]
+        tr = np.asarray(m.wrench_trace, dtype=float).reshape(-1, 6)
+        if prev is not None and len(tr):
+            dt = (k - prev) / (len(tr) + 1)
+            times.append(prev + dt * np.arange(1, len(tr) + 1))
+            forces.append(tr[:, :3])
+        times.append(np.array([float(k)]))
+        forces.append(np.asarray(m.wrench_sensor[:3], dtype=float).reshape(1, 3))
+        prev = k
+    if not times:
+        return np.array([]), np.array([]), np.array([])
+    t = (np.concatenate(times) - t0_ns) * _NS
+    f = np.concatenate(forces)
+    return t, np.sqrt(np.sum(f * f, axis=1)), -(f @ n)
+
+
 def settle_time(t_s: np.ndarray, F_N: np.ndarray, F_d: float, band_N: float) -> float | None:
     """Earliest sample time after which ``|F - F_d| <= band_N`` holds to the end."""
     if band_N < 0:
@@ -144,6 +200,37 @@ def settle_time(t_s: np.ndarray, F_N: np.ndarray, F_d: float, band_N: float) -> 
     return float(t_s[last + 1])
 
 
+def moving_mean(t_s: np.ndarray, F_N: np.ndarray, window_s: float) -> np.ndarray:
+    """Trailing mean of ``F_N`` over the samples with ``t_i - window_s < t <= t_i``.
+
+    Near the start the window holds fewer samples; ``window_s = 0`` returns the
+    samples themselves.
+    """
+    if not (math.isfinite(window_s) and window_s >= 0.0):
+        raise ValueError("settle_window_s: must be a finite number >= 0")
+    t = np.asarray(t_s, dtype=float)
+    f = np.asarray(F_N, dtype=float)
+    if window_s == 0.0 or len(f) == 0:
+        return f.copy()
+    cs = np.concatenate([[0.0], np.cumsum(f)])
+    lo = np.searchsorted(t, t - window_s, side="right")
+    hi = np.arange(1, len(f) + 1)
+    out: np.ndarray = (cs[hi] - cs[lo]) / (hi - lo)
+    return out
+
+
+def time_above(t_s: np.ndarray, F_N: np.ndarray, threshold: float) -> float:
+    """Time (s) a sample-and-hold series spends above ``threshold``.
+
+    Sample i holds until sample i + 1; the last sample holds for no time.
+    """
+    t = np.asarray(t_s, dtype=float)
+    f = np.asarray(F_N, dtype=float)
+    if len(t) < 2:
+        return 0.0
+    return float(np.sum(np.diff(t)[f[:-1] > threshold]))
+
+
 @dataclass(frozen=True)
 class ForceStats:
     """Statistics of one pressing-force series (``None`` where undefined)."""
@@ -157,6 +244,7 @@ class ForceStats:
     peak_force_N: float | None
     peak_time_s: float | None
     settle_time_s: float | None
+    settle_time_raw_s: float | None
     contact_time_s: float | None
     settle_after_contact_s: float | None
 
@@ -169,6 +257,7 @@ def force_statistics(
     steady_from_s: float,
     settle_band_N: float = DEFAULT_SETTLE_BAND_N,
     contact_threshold_N: float = DEFAULT_CONTACT_THRESHOLD_N,
+    settle_window_s: float = DEFAULT_SETTLE_WINDOW_S,
 ) -> ForceStats:
     """Eq. 34 statistics over ``t >= steady_from_s``, plus peak, settle and contact time."""
     t = np.asarray(t_s, dtype=float)
@@ -186,7 +275,7 @@ def force_statistics(
         peak, peak_t = float(f[k]), float(t[k])
     touching = np.flatnonzero(f >= contact_threshold_N)
     contact = float(t[touching[0]]) if len(touching) else None
-    settle = settle_time(t, f, F_d, settle_band_N)
+    settle = settle_time(t, moving_mean(t, f, settle_window_s), F_d, settle_band_N)
     return ForceStats(
         n_samples=len(f),
         n_steady=len(steady),
@@ -197,11 +286,100 @@ def force_statistics(
         peak_force_N=peak,
         peak_time_s=peak_t,
         settle_time_s=settle,
+        settle_time_raw_s=settle_time(t, f, F_d, settle_band_N),
         contact_time_s=contact,
         settle_after_contact_s=(
             None if settle is None or contact is None else max(settle - contact, 0.0)
         ),
     )
+
+
+def safety_report(
+    items: Sequence[RecordedMessage | Message],
+    events: Sequence[Event],
+    *,
+    F_d: float,
+    force_limit_N: float | None,
+    normal_sensor: Sequence[float] = (0.0, 0.0, 1.0),
+    t0_ns: int = 0,
+) -> dict[str, Any]:
+    """Force-limit and stop metrics of a run (``safety`` in metrics.json, docs/metrics.md).
+
+    Forces per physics step from GroundTruth (:func:`truth_steps`), or, when no
+    truth was recorded, per F/T sample (``force_source`` says which). Each
+    robot stop (``protective_stop``/``watchdog_stop`` event) runs until the
+    robot's next ``reenabled``/``running``/stop event, or the end: its travel is
+    the largest distance of the tool from where it was at the stop's tick, its
+    peak the largest force magnitude in that time.
+    """
+    ts, fmag, fp = truth_steps(items, normal_sensor=normal_sensor, t0_ns=t0_ns)
+    source = "truth"
+    if len(ts) == 0:
+        source = "sensor"
+        n = _unit(normal_sensor)
+        rows = sorted({(m.sample_ns, m.source, m.seq): np.asarray(m.force_N, dtype=float)
+                       for m in _messages(items) if isinstance(m, WrenchSample)}.items())
+        ts = np.array([(k[0] - t0_ns) * _NS for k, _ in rows], dtype=float)
+        fmag = np.array([float(np.linalg.norm(v)) for _, v in rows], dtype=float)
+        fp = np.array([-float(np.dot(v, n)) for _, v in rows], dtype=float)
+    truths: dict[int, GroundTruth] = {}
+    for m in _messages(items):
+        if isinstance(m, GroundTruth):
+            truths.setdefault(m.sim_ns, m)
+    keys = sorted(truths)
+    tt = np.array([(k - t0_ns) * _NS for k in keys], dtype=float)
+    pos = np.array([truths[k].tool_position_m for k in keys], dtype=float).reshape(-1, 3)
+    speed = np.array([math.hypot(*truths[k].tool_twist[:3]) for k in keys], dtype=float)
+
+    robot_events = sorted((ev for ev in events if ev.source == "robot_server"),
+                          key=lambda ev: (ev.stamp_ns, ev.seq))
+    stops: list[dict[str, Any]] = []
+    for i, ev in enumerate(robot_events):
+        if ev.kind not in ("protective_stop", "watchdog_stop"):
+            continue
+        t_stop = (ev.stamp_ns - t0_ns) * _NS
+        end = next(((e.stamp_ns - t0_ns) * _NS for e in robot_events[i + 1:]
+                    if e.kind in (*_RESUME_KINDS, "protective_stop", "watchdog_stop")), None)
+        t_end = math.inf if end is None else end
+        row: dict[str, Any] = {"t_s": t_stop, "kind": ev.kind, "until_s": end,
+                               "speed_at_stop_m_s": None, "travel_m": None,
+                               "peak_force_N": None, "peak_time_s": None}
+        before = np.flatnonzero(tt <= t_stop)
+        if len(before):
+            j = int(before[-1])
+            row["speed_at_stop_m_s"] = float(speed[j])
+            during = (tt >= t_stop) & (tt < t_end)
+            d = np.linalg.norm(pos[during] - pos[j], axis=1) if during.any() else np.zeros(1)
+            row["travel_m"] = float(np.max(d))
+        w = np.flatnonzero((ts >= t_stop) & (ts < t_end))
+        if len(w):
+            k = int(w[np.argmax(fmag[w])])
+            row["peak_force_N"], row["peak_time_s"] = float(fmag[k]), float(ts[k])
+        stops.append(row)
+    return {
+        "force_source": source,
+        "force_limit_N": force_limit_N,
+        "time_above_force_limit_s": (None if force_limit_N is None
+                                     else time_above(ts, fmag, force_limit_N)),
+        "time_above_2F_d_s": time_above(ts, fp, 2.0 * F_d),
+        "peak_force_magnitude_N": float(np.max(fmag)) if len(fmag) else None,
+        "stops": stops[:MAX_LISTED_EVENTS],
+    }
+
+
+def _force_limit_from_metadata(meta: Mapping[str, str]) -> float | None:
+    """``robot.server.force_limit_N`` of the resolved scenario in the recording."""
+    raw = meta.get("config")
+    if not raw:
+        return None
+    import yaml
+
+    try:
+        cfg = yaml.safe_load(raw)
+        v = cfg["robot"]["server"]["force_limit_N"]
+    except (yaml.YAMLError, KeyError, TypeError):
+        return None
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
 
 
 _REJECT_TOPIC = re.compile(r" on (\S+):")
@@ -299,8 +477,13 @@ def compute_metrics(
     normal_sensor: Sequence[float] = (0.0, 0.0, 1.0),
     time_field: str = "sample_ns",
     recorder_invalid: Mapping[str, int] | None = None,
+    settle_window_s: float = DEFAULT_SETTLE_WINDOW_S,
+    force_limit_N: float | None = None,
 ) -> dict[str, Any]:
-    """The run report written to ``metrics.json``.
+    """The run report written to ``metrics.json`` (every field: docs/metrics.md).
+
+    force_limit_N defaults to the robot's ``force_limit_N`` in the recording's
+    resolved scenario (metadata ``config``).
 
     scenario, runtime, seed, duration_s and t0_ns default to the recording's
     ``forcehil.scenario`` metadata (keys of the same names) when ``recording``
@@ -332,7 +515,10 @@ def compute_metrics(
 
     t, f = pressing_force(items, normal_sensor=normal_sensor, time_field=time_field, t0_ns=t0_ns)
     fs = force_statistics(t, f, F_d=F_d, steady_from_s=steady_from_s,
-                          settle_band_N=settle_band_N, contact_threshold_N=contact_threshold_N)
+                          settle_band_N=settle_band_N, contact_threshold_N=contact_threshold_N,
+                          settle_window_s=settle_window_s)
+    if force_limit_N is None:
+        force_limit_N = _force_limit_from_metadata(meta)
 
     truth: dict[str, Any] | None = None
     tt, tf, tc = true_pressing_force(items, normal_sensor=normal_sensor, t0_ns=t0_ns)
@@ -373,10 +559,13 @@ def compute_metrics(
         "t0_ns": t0_ns,
         "F_d_N": F_d,
         "settle_band_N": settle_band_N,
+        "settle_window_s": settle_window_s,
         "contact_threshold_N": contact_threshold_N,
         "normal_sensor": [float(x) for x in _unit(normal_sensor)],
         **{k: v for k, v in asdict(fs).items()},
         "truth": truth,
+        "safety": safety_report(items, events, F_d=F_d, force_limit_N=force_limit_N,
+                                normal_sensor=normal_sensor, t0_ns=t0_ns),
         "sim_s": sim_s,
         "wall_s": wall_s,
         "rtf": (sim_s / wall_s) if wall_s else None,

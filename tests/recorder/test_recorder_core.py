@@ -141,6 +141,9 @@ def test_write_outputs(tmp_path: Path) -> None:
     m = json.loads(out.metrics_json.read_text())
     assert m["scenario"] == "unit" and m["seed"] == 3
     assert m["mean_force_N"] == pytest.approx(10.0)
-    assert m["settle_time_s"] == pytest.approx(0.4)
+    assert m["settle_time_raw_s"] == pytest.approx(0.4)
+    # The 1 s trailing mean is within 0.5 N of 10 N once <= 12 of its 250 samples
+    # are zeros: the window must start after the zero at 0.348 s.
+    assert m["settle_time_s"] == pytest.approx(1.348)
     assert m["rtf"] == pytest.approx(m["sim_s"] / 0.5)
     assert out.force_png.stat().st_size > 5_000

@@ -91,10 +91,24 @@ def test_eq34_statistics_on_a_known_series() -> None:
     assert s.peak_force_N == 15.0
     assert s.peak_time_s == pytest.approx(5.0)
     assert s.contact_time_s == pytest.approx(5.0)
-    assert s.settle_time_s == pytest.approx(10.0)  # +0.8 N is outside the 0.5 N band
-    assert s.settle_after_contact_s == pytest.approx(5.0)
+    assert s.settle_time_raw_s == pytest.approx(10.0)  # +0.8 N is outside the 0.5 N band
+    assert s.settle_time_s == pytest.approx(_brute_settle(t, f, F_D, 0.5, 1.0))
+    assert s.settle_after_contact_s == pytest.approx(s.settle_time_s - 5.0)
     wide = force_statistics(t, f, F_d=F_D, steady_from_s=40.0, settle_band_N=1.0)
-    assert wide.settle_time_s == pytest.approx(6.0)
+    assert wide.settle_time_raw_s == pytest.approx(6.0)
+    assert wide.settle_time_s == pytest.approx(_brute_settle(t, f, F_D, 1.0, 1.0))
+    raw = force_statistics(t, f, F_d=F_D, steady_from_s=40.0, settle_window_s=0.0)
+    assert raw.settle_time_s == raw.settle_time_raw_s == pytest.approx(10.0)
+
+
+def _brute_settle(t: np.ndarray, f: np.ndarray, F_d: float, band: float,
+                  window: float) -> float | None:
+    """The settle definition by a direct loop (an independent check of the numpy one)."""
+    means = [float(np.mean(f[(t > ti - window) & (t <= ti)])) for ti in t]
+    last_out = max((i for i, m in enumerate(means) if abs(m - F_d) > band), default=-1)
+    if last_out == len(t) - 1:
+        return None
+    return float(t[last_out + 1])
 
 
 def test_std_uses_n_minus_one() -> None:
@@ -176,7 +190,11 @@ def test_compute_metrics_report(tmp_path: Path) -> None:
     assert m["std_force_N"] == pytest.approx(0.3 * math.sqrt(n / (n - 1)), rel=1e-9)
     assert m["max_force_N"] == pytest.approx(F_D + 0.3)
     assert m["peak_force_N"] == pytest.approx(15.0)
-    assert m["settle_time_s"] == pytest.approx(10.0)
+    assert m["settle_time_raw_s"] == pytest.approx(10.0)
+    t_all = _times()
+    assert m["settle_time_s"] == pytest.approx(
+        _brute_settle(t_all, _profile(t_all, a=0.3), F_D, 0.5, 1.0))
+    assert m["settle_window_s"] == 1.0
     assert m["contact_time_s"] == pytest.approx(5.0)
     assert m["truth"]["peak_force_N"] == pytest.approx(15.15)
     assert m["truth"]["contact_time_s"] == pytest.approx(5.0)
