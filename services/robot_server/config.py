@@ -77,6 +77,11 @@ class RobotServerConfig:
         protective stop.
     reenable_hold_ms: a protective stop is cleared by zero-twist commands held
         this long while the robot is at rest and below the force limit.
+    reenable_force_margin_N: after a re-enable in a contact above the limit,
+        the trip threshold is the peak force seen during the zero-twist hold
+        plus this margin (N), until the force falls below the limit: the robot
+        may back off, not push harder, and the reading's jitter at rest (sensor
+        noise, contact solver) does not trip it again.
     orientation_hold_gain_per_s: proportional gain (1/s) of the correction that
         holds the tool on its reference orientation (0 disables).
     ik: damped least squares parameters.
@@ -97,6 +102,7 @@ class RobotServerConfig:
     force_limit_source: str = "contact"
     workspace: WorkspaceBox = field(default_factory=WorkspaceBox)
     reenable_hold_ms: float = 500.0
+    reenable_force_margin_N: float = 1.0
     orientation_hold_gain_per_s: float = 2.0
     ik: IkConfig = field(default_factory=IkConfig)
     command_link: LinkConfig = field(default_factory=LinkConfig)
@@ -119,6 +125,7 @@ class RobotServerConfig:
             raise ValueError(f"force_limit_source: {self.force_limit_source!r} is not one of "
                              f"{', '.join(FORCE_LIMIT_SOURCES)}")
         _nonneg("reenable_hold_ms", self.reenable_hold_ms)
+        _nonneg("reenable_force_margin_N", self.reenable_force_margin_N)
         _nonneg("orientation_hold_gain_per_s", self.orientation_hold_gain_per_s)
 
     @property

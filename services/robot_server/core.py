@@ -155,6 +155,8 @@ class RobotServerCore(ServiceCore):
         #: re-enable in over-limit contact the force at that moment (may back
         #: off, may not push harder) until the force falls below the limit.
         self._force_trip_N = config.force_limit_N
+        #: Largest watched force since the zero-twist re-enable hold began.
+        self._hold_peak_N = 0.0
         #: The limit watches the true contact force (else the F/T samples).
         self._watch_contact = config.force_limit_source == "contact"
         self._outside_sign = np.zeros(3)
@@ -296,6 +298,7 @@ class RobotServerCore(ServiceCore):
                 self._zero_since_ns = None
             elif self._zero_since_ns is None and self.shaper.at_rest:
                 self._zero_since_ns = now_ns
+                self._hold_peak_N = self._latest_force_N
             return out
         if self.mode == "watchdog_stop":
             self.mode = "running"
@@ -350,6 +353,11 @@ class RobotServerCore(ServiceCore):
         if force > self._force_trip_N:
             # Kept until the tick, so a spike between ticks still trips.
             self._max_force_N = max(self._max_force_N, force)
+        if self._zero_since_ns is not None and force > self._hold_peak_N:
+            # The largest force while the re-enable gesture is held: at rest in a
+            # contact the reading still jitters (per physics step, or sensor noise),
+            # and re-enabling at one reading would trip again on the next.
+            self._hold_peak_N = force
 
     # -- the control tick ------------------------------------------------------------
     def _protect(self, now_ns: int, why: str, detail: str, **values: float) -> list[Outbound]:
@@ -389,7 +397,10 @@ class RobotServerCore(ServiceCore):
                     and now_ns - self._zero_since_ns >= self._reenable_hold_ns
                     and self.shaper.at_rest):
                 self.mode = "running"
-                self._force_trip_N = max(self.config.force_limit_N, self._latest_force_N)
+                held = max(self._latest_force_N, self._hold_peak_N)
+                self._force_trip_N = self.config.force_limit_N if \
+                    held <= self.config.force_limit_N \
+                    else held + self.config.reenable_force_margin_N
                 self._zero_since_ns = None
                 self._q_ref = None
                 out.append(self.event(now_ns, "reenabled", "info",
