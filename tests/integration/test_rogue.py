@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from protocol import Event, RobotState
+from protocol import Event, JointTargets, RobotState
 from services.config.scenario import load_scenario
 from services.launcher import run_scenario
 from services.recorder.mcap_writer import read_recording
@@ -69,7 +69,13 @@ def test_rogue_controller_is_stopped_within_the_profile_bound(
     rest_from = t_stop + v / a_stop + 2 * t_tick
     z = np.array([st.tool_position_m[2] for st in states
                   if rest_from <= st.measured_ns * 1e-9 < t_re])
-    assert len(z) > 10 and float(np.ptp(z)) < 2e-5
+    # The robot commands no joint motion at all, though the controller still drives down;
+    # the tool may only settle by the plant's compliance under the contact force (Xmate7Pro:
+    # ~30 um back up), never further in.
+    qdot = [it.message.qdot_rad_s for it in rec if isinstance(it.message, JointTargets)
+            and rest_from <= it.message.stamp_ns * 1e-9 < t_re]
+    assert len(qdot) > 10 and not np.any(qdot)
+    assert len(z) > 10 and float(np.ptp(z)) < 1e-4 and float(np.min(z)) >= z[0] - 1e-6
     # Running again after re-enable: the retreat lifts the tool.
     after = [st for st in states if st.measured_ns * 1e-9 > t_re]
     assert {st.mode for st in after} == {"running"}
