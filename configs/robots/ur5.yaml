@@ -18,3 +18,8 @@ server:
   max_tool_speed_m_s: 0.25
   max_tool_speed_rad_s: 1.0
   force_limit_N: 50.0
+  # What the 50 N limit watches: the true contact force at every 1 ms physics step (an
+  # ideal joint-torque estimate), acted on at the next control tick; `sensor` would
+  # watch the F/T samples instead. Stops brake at stop_decel_m_s2 (default 4 m/s^2).
+  # docs/robot_server.md "Stop model" and "Detection".
+  force_limit_source: contact
