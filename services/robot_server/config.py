@@ -12,7 +12,10 @@ from dataclasses import dataclass, field
 from services.links.config import LinkConfig
 from services.robot_server.kinematics import IkConfig
 
-__all__ = ["RobotServerConfig", "WorkspaceBox"]
+__all__ = ["FORCE_LIMIT_SOURCES", "RobotServerConfig", "WorkspaceBox"]
+
+#: What the force limit can watch (``RobotServerConfig.force_limit_source``).
+FORCE_LIMIT_SOURCES: tuple[str, ...] = ("contact", "sensor")
 
 
 def _positive(name: str, value: float) -> None:
@@ -62,12 +65,23 @@ class RobotServerConfig:
     default_watchdog_ms: start-up grace: without a first valid command by then
         the robot watchdog-stops.
     max_watchdog_ms: cap on a command's own ``watchdog_ns``.
-    force_limit_N: protective stop when |force| of the true contact wrench
-        exceeds this (N).
+    force_limit_N: protective stop when the watched force magnitude exceeds
+        this (N).
+    force_limit_source: which force the limit watches. ``contact``: |force| of
+        the true contact wrench at every physics step (the published truths and
+        the steps between them), i.e. an ideal joint-torque estimate of the
+        contact force; ``sensor``: |force| of each F/T ``WrenchSample`` as the
+        robot server receives it (the sensor's period, filter, noise and
+        latency). Either way a trip acts at the next control tick.
     workspace: the TCP box; leaving it (or driving further out) is a
         protective stop.
     reenable_hold_ms: a protective stop is cleared by zero-twist commands held
         this long while the robot is at rest and below the force limit.
+    reenable_force_margin_N: after a re-enable in a contact above the limit,
+        the trip threshold is the peak force seen during the zero-twist hold
+        plus this margin (N), until the force falls below the limit: the robot
+        may back off, not push harder, and the reading's jitter at rest (sensor
+        noise, contact solver) does not trip it again.
     orientation_hold_gain_per_s: proportional gain (1/s) of the correction that
         holds the tool on its reference orientation (0 disables).
     ik: damped least squares parameters.
@@ -85,8 +99,10 @@ class RobotServerConfig:
     default_watchdog_ms: float = 1000.0
     max_watchdog_ms: float = 1000.0
     force_limit_N: float = 50.0
+    force_limit_source: str = "contact"
     workspace: WorkspaceBox = field(default_factory=WorkspaceBox)
     reenable_hold_ms: float = 500.0
+    reenable_force_margin_N: float = 1.0
     orientation_hold_gain_per_s: float = 2.0
     ik: IkConfig = field(default_factory=IkConfig)
     command_link: LinkConfig = field(default_factory=LinkConfig)
@@ -105,7 +121,11 @@ class RobotServerConfig:
         if self.reject_speed_factor < 1.0:
             raise ValueError("reject_speed_factor: must be >= 1 "
                              "(1 rejects every over-limit command)")
+        if self.force_limit_source not in FORCE_LIMIT_SOURCES:
+            raise ValueError(f"force_limit_source: {self.force_limit_source!r} is not one of "
+                             f"{', '.join(FORCE_LIMIT_SOURCES)}")
         _nonneg("reenable_hold_ms", self.reenable_hold_ms)
+        _nonneg("reenable_force_margin_N", self.reenable_force_margin_N)
         _nonneg("orientation_hold_gain_per_s", self.orientation_hold_gain_per_s)
 
     @property
