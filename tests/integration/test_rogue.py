@@ -18,7 +18,7 @@ import pytest
 
 from protocol import Event, JointTargets, RobotState
 from services.config.scenario import load_scenario
-from services.launcher import run_scenario
+from services.launch import run_scenario
 from services.recorder.mcap_writer import read_recording
 
 ROGUE = Path(__file__).with_name("rogue_controller.py")
