@@ -25,14 +25,16 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
+import struct
 from collections import Counter
 from collections.abc import Collection, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mcap.records import Channel, Chunk, Footer, Metadata, Schema
+from mcap.records import Channel, Chunk, Footer, MessageIndex, Metadata, Schema
 from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
@@ -83,6 +85,9 @@ _SCHEMA_PREFIX = "forcehil."
 _BY_SCHEMA_NAME: dict[str, type[protocol.Message]] = {
     _SCHEMA_PREFIX + cls.__name__: cls for cls in protocol.MESSAGE_TYPES.values()
 }
+
+#: The classes ``record`` accepts: exactly those ``read_recording`` can map back.
+_MESSAGE_CLASSES = frozenset(_BY_SCHEMA_NAME.values())
 
 
 # -- JSON schema ------------------------------------------------------------------
@@ -169,6 +174,81 @@ def json_schema(cls: type[protocol.Message]) -> dict[str, Any]:
 # allow_nan=False: protocol values are finite; a NaN here is a bug upstream and
 # would make the file unreadable for strict JSON parsers (Foxglove).
 _JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False, ensure_ascii=False)
+#: The string escaping ``_JSON`` uses (ensure_ascii=False: the C ``encode_basestring``).
+_encode_str = json.encoder.encode_basestring
+
+
+def _json_reference(msg: protocol.Message) -> bytes:
+    """The JSON form through the C ``json`` encoder: what :func:`message_to_json` must
+    reproduce byte for byte (tests compare the two)."""
+    data = {name: getattr(msg, name) for name, _, _ in wire_fields(type(msg))}
+    return _JSON.encode(data).encode()
+
+
+#: Per message class: the field names with the text before each value
+#: (``{"seq":``, ``,"stamp_ns":``, ...), as the C encoder writes them.
+_JSON_FIELDS: dict[type[protocol.Message], tuple[tuple[str, str], ...]] = {}
+
+#: Encoded float tuples by ``id``, with the tuple itself (kept alive, so its id is
+#: not reused while cached). The robot state carries the very tuple objects of the
+#: ground truth it was built from (joints, pose, twist), so about 27 of its 33
+#: floats were formatted already; ``float.__repr__`` (~1 µs) is the floor of the
+#: encoding. Bounded, oldest out first: the hits come within the state link's delay.
+_TUPLE_CACHE: dict[int, tuple[tuple[Any, ...], str]] = {}
+_TUPLE_CACHE_MAX = 256
+_FLOAT_TYPES = frozenset((float,))
+_BOOL_TYPES = frozenset((bool,))
+#: Encoded bool tuples and exact strings (source names, modes, ...) by value.
+_BOOL_TUPLES: dict[tuple[bool, ...], str] = {}
+_STRINGS: dict[str, str] = {}
+_float_repr = float.__repr__
+_NO_DICT: dict[str, Any] = {}
+_int_repr = int.__repr__
+
+
+def _json_fields(cls: type[protocol.Message]) -> tuple[tuple[str, str], ...]:
+    got = _JSON_FIELDS.get(cls)
+    if got is None:
+        got = _JSON_FIELDS[cls] = tuple(
+            (name, ("{" if i == 0 else ",") + _JSON.encode(name) + ":")
+            for i, (name, _, _) in enumerate(wire_fields(cls)))
+    return got
+
+
+def _json_tuple(v: tuple[Any, ...]) -> str:
+    hit = _TUPLE_CACHE.get(id(v))
+    if hit is not None and hit[0] is v:
+        return hit[1]
+    types = set(map(type, v))
+    # Only exact floats take the join: a finite sum means every element is finite
+    # (a NaN or inf makes it non-finite; an overflowing finite sum takes the C
+    # path, which raises for a real NaN/inf exactly as before).
+    if types == _FLOAT_TYPES and math.isfinite(sum(v)):
+        text = "[" + ",".join(map(_float_repr, v)) + "]"
+    elif not v:
+        return "[]"
+    elif types == _BOOL_TYPES:
+        # The per-joint limit flags: a handful of distinct values in a whole run.
+        # Keyed by value only after the type check (True == 1 == 1.0 as dict keys).
+        text = _BOOL_TUPLES.get(v)  # type: ignore[assignment]
+        if text is None:
+            text = _BOOL_TUPLES[v] = _JSON.encode(v)
+        return text
+    else:  # ints, numpy scalars, mixed: the C encoder's own formatting
+        text = _JSON.encode(v)
+    if len(_TUPLE_CACHE) >= _TUPLE_CACHE_MAX:
+        del _TUPLE_CACHE[next(iter(_TUPLE_CACHE))]  # the oldest (dicts keep insertion order)
+    _TUPLE_CACHE[id(v)] = (v, text)
+    return text
+
+
+def _json_str(v: str) -> str:
+    text = _STRINGS.get(v)
+    if text is None:
+        if len(_STRINGS) >= _TUPLE_CACHE_MAX:
+            _STRINGS.clear()
+        text = _STRINGS[v] = _encode_str(v)
+    return text
 
 
 def message_to_json(msg: protocol.Message) -> bytes:
@@ -177,9 +257,37 @@ def message_to_json(msg: protocol.Message) -> bytes:
     Values go out as they are (tuples become arrays): the cost of a per-field
     coercion matters at 1 kHz, and :func:`message_from_json` normalises number
     types on the way back. Raises ``ValueError`` for a non-finite float.
+
+    Byte for byte the C ``json`` encoder's output of the field dict
+    (``_json_reference``), assembled per field so that float tuples already
+    encoded (the same objects in several messages) are reused; exact ints, floats,
+    bools and strings are formatted as that encoder does (``int.__repr__``,
+    ``float.__repr__``, ``true``/``false``, the encoder's own string escaping); any
+    other value goes through the encoder itself.
     """
-    data = {name: getattr(msg, name) for name, _, _ in wire_fields(type(msg))}
-    return _JSON.encode(data).encode()
+    parts: list[str] = []
+    append = parts.append
+    d = getattr(msg, "__dict__", _NO_DICT)
+    for name, prefix in _json_fields(type(msg)):
+        v = d[name] if name in d else getattr(msg, name)
+        append(prefix)
+        t = type(v)
+        if t is tuple:
+            append(_json_tuple(v))
+        elif t is float:
+            if v - v != 0.0:  # NaN or inf (inf - inf is NaN)
+                raise ValueError(f"Out of range float values are not JSON compliant: {v!r}")
+            append(_float_repr(v))
+        elif t is int:
+            append(_int_repr(v))
+        elif t is bool:
+            append("true" if v else "false")
+        elif t is str:
+            append(_json_str(v))
+        else:
+            append(_JSON.encode(v))
+    append("}")
+    return "".join(parts).encode()
 
 
 def _float_tuple(v: Any) -> tuple[float, ...]:
@@ -260,6 +368,85 @@ def _metadata_strings(values: Mapping[str, Any]) -> dict[str, str]:
     }
 
 
+_MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # opcode, record length, channel, seq, log, publish
+_OPCODE_MESSAGE = 0x05
+_MESSAGE_FIXED = 2 + 4 + 8 + 8  # the record's bytes before the data
+
+
+class _MessageAppender:
+    """``Writer.add_message`` with the same effect on the file, at a fraction of its cost.
+
+    mcap's ``add_message`` builds a record dataclass and writes it field by field
+    (a ``struct.pack`` and a ``BytesIO.write`` each, plus a seek back for the
+    length): ~25 µs a message here, a third of the recorder's time at 1 kHz. This
+    writes the same bytes with one ``pack`` and updates the same statistics, chunk
+    index and chunk bounds the writer keeps, so the file is byte-identical (a test
+    writes one file each way and compares them). It reaches into the writer's
+    private state, so it checks that state's shape once and otherwise (another mcap
+    version, chunking off) calls ``add_message`` itself.
+    """
+
+    def __init__(self, writer: Writer, chunk_size: int) -> None:
+        self._writer = writer
+        self._chunk_size = chunk_size
+        stats = getattr(writer, "_Writer__statistics", None)
+        chunks = getattr(writer, "_Writer__chunk_builder", None)
+        finalize = getattr(writer, "_Writer__maybe_finalize_chunk", None)
+        self.fast = (
+            stats is not None and chunks is not None and finalize is not None
+            and all(hasattr(stats, a) for a in (
+                "message_count", "message_start_time", "message_end_time",
+                "channel_message_counts"))
+            and all(hasattr(chunks, a) for a in (
+                "num_messages", "message_start_time", "message_end_time",
+                "message_indices", "record_writer"))
+            and hasattr(chunks.record_writer, "_buffer")
+            and getattr(writer, "_Writer__chunk_size", None) == chunk_size
+        )
+        self._stats = stats
+        self._chunks = chunks
+        self._finalize = finalize
+
+    def add(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
+            sequence: int) -> None:
+        if not self.fast:
+            self._writer.add_message(channel_id=channel_id, log_time=log_time, data=data,
+                                     publish_time=publish_time, sequence=sequence)
+            return
+        st = self._stats
+        cb = self._chunks
+        assert st is not None and cb is not None and self._finalize is not None
+        # Writer.add_message: file statistics.
+        if st.message_count == 0:
+            st.message_start_time = log_time
+        elif log_time < st.message_start_time:
+            st.message_start_time = log_time
+        if log_time > st.message_end_time:
+            st.message_end_time = log_time
+        st.channel_message_counts[channel_id] += 1
+        st.message_count += 1
+        # ChunkBuilder.add_message: chunk bounds, message index, the record.
+        if cb.num_messages == 0:
+            cb.message_start_time = log_time
+        elif log_time < cb.message_start_time:
+            cb.message_start_time = log_time
+        if log_time > cb.message_end_time:
+            cb.message_end_time = log_time
+        buf = cb.record_writer._buffer  # replaced at every chunk end: read it each time
+        offset = buf.tell()
+        index = cb.message_indices.get(channel_id)
+        if index is None:
+            index = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id,
+                                                                  records=[])
+        index.records.append((log_time, offset))
+        cb.num_messages += 1
+        buf.write(_MESSAGE_HEADER.pack(_OPCODE_MESSAGE, _MESSAGE_FIXED + len(data), channel_id,
+                                       sequence, log_time, publish_time))
+        buf.write(data)
+        if buf.tell() > self._chunk_size:
+            self._finalize()
+
+
 class McapRecorder:
     """Writes protocol messages to an MCAP file; see the module docstring.
 
@@ -287,6 +474,7 @@ class McapRecorder:
         self._file = open(self.path, "wb")  # closed in close()
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression)
         self._writer.start(profile="", library="forcehil recorder")
+        self._append = _MessageAppender(self._writer, chunk_size).add
         self._flush_interval_ns = flush_interval_ns
         self._fsync = fsync
         self._schemas: dict[type[protocol.Message], int] = {}
@@ -339,7 +527,7 @@ class McapRecorder:
         self._check_open()
         if log_time_ns < 0:
             raise ValueError(f"log_time_ns: {log_time_ns} is negative (MCAP times are unsigned)")
-        if _BY_SCHEMA_NAME.get(schema_name(type(message))) is not type(message):
+        if type(message) not in _MESSAGE_CLASSES:
             # Only protocol types: anything else could not be read back.
             raise TypeError(f"{type(message).__name__} is not a protocol message type")
         try:
@@ -350,14 +538,8 @@ class McapRecorder:
                 "(a NaN or infinite value)"
             ) from exc
         ch = self._channel(key, type(message))
-        self._writer.add_message(
-            channel_id=ch,
-            log_time=log_time_ns,
-            data=data,
-            publish_time=max(message.stamp_ns, 0),
-            # MCAP's sequence is uint32; the full seq is in the JSON.
-            sequence=message.seq & 0xFFFFFFFF,
-        )
+        # MCAP's sequence is uint32; the full seq is in the JSON.
+        self._append(ch, log_time_ns, data, max(message.stamp_ns, 0), message.seq & 0xFFFFFFFF)
         self._counts[key] += 1
         prev = self._max_seq.get(key)
         if prev is None or message.seq > prev:
