@@ -166,7 +166,11 @@ class DampedInverse:
             raise ValueError("jacobian must be (6, n) and twist (6,)")
         ik = self.ik
         wide = n >= m
-        gram = jacobian @ jacobian.T if wide else jacobian.T @ jacobian
+        # ndarray.dot is the same BLAS product as ``@`` (syrk for J J^T, gemv for
+        # J^T x: numpy picks them by the operands, not by the entry point) without the
+        # matmul ufunc's dispatch: ~1 µs less each, three times a tick.
+        jt = jacobian.T
+        gram = jacobian.dot(jt) if wide else jt.dot(jacobian)
         eig_min = self._eig_min(gram)
         if eig_min is None:
             damping2 = 0.0
@@ -182,15 +186,12 @@ class DampedInverse:
             gram = gram + damping2 * np.eye(gram.shape[0])
         solve = _SOLVE1 if _SOLVE1 is not None and gram.dtype == np.float64 \
             and twist.dtype == np.float64 else None
-        if wide:
-            rhs = twist
-        else:
-            rhs = jacobian.T @ twist
+        rhs = twist if wide else jt.dot(twist)
         if solve is None:
             x = _solve_spd(gram, rhs)
         else:
             x = solve(gram, rhs, signature="dd->d")
-        return jacobian.T @ x if wide else x
+        return jt.dot(x) if wide else x
 
 
 def scale_to_joint_limits(qdot: np.ndarray, limits: np.ndarray) -> tuple[np.ndarray, float]:
@@ -342,13 +343,27 @@ class PinocchioKinematics(Kinematics):
         return np.array(self._pin.computeFrameJacobian(
             self.model, self._data, self._q(q), self._fid, self._pin.LOCAL_WORLD_ALIGNED))
 
+    def _jacobian_and_xyzquat(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(jacobian, [x, y, z, qx, qy, qz, qw] of the TCP) in two pinocchio calls.
+
+        computeFrameJacobian runs the forward kinematics; updateFramePlacement then
+        recomputes oMf[frame] from the same oMi (the same product: the same bits) and
+        returns it directly: reading ``data.oMf[fid]`` copies the SE3 through the
+        vector binding (~3 µs), and ``Quaternion(R).coeffs()`` costs ~5 µs more than
+        ``SE3ToXYZQUAT``, whose quaternion is the same Shoemake conversion (Eigen's;
+        a test checks both agree bit for bit). The Jacobian pinocchio returns is a
+        fresh array per call, so it needs no copy.
+        """
+        pin = self._pin
+        jac = pin.computeFrameJacobian(self.model, self._data, self._q(q), self._fid,
+                                       pin.LOCAL_WORLD_ALIGNED)
+        xyzquat = pin.SE3ToXYZQUAT(pin.updateFramePlacement(self.model, self._data, self._fid))
+        return jac, xyzquat
+
     def fk_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        # computeFrameJacobian runs the forward kinematics and updates oMf[frame].
-        jac = self.jacobian(q)
-        pos, quat = self._pose()
-        return pos, quat, jac
+        jac, xyzquat = self._jacobian_and_xyzquat(q)
+        return xyzquat[:3], xyzquat[3:], jac
 
     def orientation_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        jac = self.jacobian(q)
-        rotation = self._data.oMf[self._fid].rotation
-        return np.array(self._pin.Quaternion(rotation).coeffs(), dtype=float), jac
+        jac, xyzquat = self._jacobian_and_xyzquat(q)
+        return xyzquat[3:], jac

@@ -163,3 +163,23 @@ def test_clamp_twist_unclamped_is_an_exact_copy() -> None:
                                ang if n_ang <= 1.0 else ang * (1.0 / n_ang)])
         assert _same(got, want) and clamped == (n_lin > 0.5 or n_ang > 1.0)
         assert got is not t
+
+
+@pytest.mark.parametrize("name", ["ur5", "xmate7pro"])
+def test_pinocchio_pose_and_jacobian_equal_the_frame_vector_path(name: str) -> None:
+    """SE3ToXYZQUAT of updateFramePlacement == oMf[frame] with Quaternion(R).coeffs()."""
+    import pinocchio as pin
+
+    kin = PinocchioKinematics.from_model(robot_model(name))
+    rng = np.random.default_rng(3)
+    for _ in range(2000):  # about half of random poses take the trace <= 0 branch
+        q = rng.uniform(-math.pi, math.pi, kin.n_joints)
+        jac = np.array(pin.computeFrameJacobian(kin.model, kin._data, q, kin._fid,
+                                                pin.LOCAL_WORLD_ALIGNED))
+        placement = kin._data.oMf[kin._fid]
+        pos = np.array(placement.translation)
+        quat = np.array(pin.Quaternion(placement.rotation).coeffs())
+        p, qu, j = kin.fk_jacobian(q)
+        qu2, j2 = kin.orientation_jacobian(q)
+        for a, b in ((pos, p), (quat, qu), (jac, j), (quat, qu2), (jac, j2)):
+            assert a.tobytes() == b.tobytes() and a.shape == b.shape
