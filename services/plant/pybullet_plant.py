@@ -259,9 +259,13 @@ class PyBulletPlant(Plant):
         q0 = self._initial_q()
         for j, qj in zip(self._joints, q0, strict=True):
             c.resetJointState(self._robot_id, j, float(qj), 0.0)
-        self._q_ref = q0.copy()
-        self._qdot_cmd = np.zeros(len(self._joints))
-        self._limit_hit = np.zeros(len(self._joints), dtype=bool)
+        # Per-step state as Python float lists (see step()).
+        self._lower_list: list[float] = self.lower.tolist()
+        self._upper_list: list[float] = self.upper.tolist()
+        self._vlim_list: list[float] = self.velocity_limit.tolist()
+        self._q_ref: list[float] = np.asarray(q0, dtype=float).tolist()
+        self._qdot_cmd: list[float] = [0.0] * len(self._joints)
+        self._limit_hit: list[bool] = [False] * len(self._joints)
         self._last_disturbance = np.zeros(3)
         c.performCollisionDetection()
         self._truth = self._read_truth()
@@ -364,24 +368,49 @@ class PyBulletPlant(Plant):
         q = np.asarray(qdot, dtype=float)
         if q.shape != (len(self._joints),):
             raise ValueError(f"qdot: shape {q.shape}, expected ({len(self._joints)},)")
-        if not np.all(np.isfinite(q)):
+        values = q.tolist()
+        # A NaN or inf makes the sum non-finite; an overflowing finite sum takes the
+        # per-element check (same verdict as np.isfinite, without its array).
+        if not (math.isfinite(sum(values)) or all(map(math.isfinite, values))):
             raise ValueError("qdot: non-finite value")
         # The drive cannot exceed its rated joint speed (URDF velocity limits).
-        self._qdot_cmd = np.clip(q, -self.velocity_limit, self.velocity_limit)
+        # np.clip(q, -v, v) element by element: numpy's maximum(a, b) is
+        # ``a if a >= b else b`` and minimum ``a if a <= b else b`` for non-NaN
+        # floats, so these comparisons give the same floats (signed zeros included).
+        cmd = []
+        for x, v in zip(values, self._vlim_list, strict=True):
+            lo = -v
+            x = x if x >= lo else lo
+            cmd.append(x if x <= v else v)
+        self._qdot_cmd = cmd
 
     def step(self) -> None:
         cid = self._cid
-        ref = self._q_ref + self._qdot_cmd * self._dt
-        clipped = np.minimum(np.maximum(ref, self.lower), self.upper)
-        self._limit_hit = clipped != ref
-        qdot = np.where(self._limit_hit, 0.0, self._qdot_cmd)
+        # The motor reference integrates the command; per joint with Python floats,
+        # the same IEEE operations (one multiply, one add, no fusing) as the numpy
+        # expression ``clip(q_ref + qdot * dt, lower, upper)`` it replaces, without
+        # six array temporaries a step.
+        dt = self._dt
+        clipped: list[float] = []
+        hits: list[bool] = []
+        qdot: list[float] = []
+        for r0, v, lo, hi in zip(self._q_ref, self._qdot_cmd, self._lower_list,
+                                 self._upper_list, strict=True):
+            ref = r0 + v * dt
+            c = ref if ref >= lo else lo
+            c = c if c <= hi else hi
+            hit = c != ref
+            clipped.append(c)
+            hits.append(hit)
+            qdot.append(0.0 if hit else v)
+        self._limit_hit = hits
         self._q_ref = clipped
         pb.setJointMotorControlArray(
             self._robot_id,
             self._joints,
             pb.POSITION_CONTROL,
-            targetPositions=clipped.tolist(),
-            targetVelocities=qdot.tolist(),
+            targetPositions=clipped,
+            targetVelocities=qdot,
             forces=self._effort_list,
             positionGains=self._kp_list,
             velocityGains=self._kd_list,
@@ -413,9 +442,9 @@ class PyBulletPlant(Plant):
             raise ValueError(f"q: expected {len(self._joints)} finite joint positions")
         for j, qj in zip(self._joints, qa, strict=True):
             pb.resetJointState(self._robot_id, j, float(qj), 0.0, physicsClientId=self._cid)
-        self._q_ref = qa.copy()
-        self._qdot_cmd = np.zeros(len(self._joints))
-        self._limit_hit = np.zeros(len(self._joints), dtype=bool)
+        self._q_ref = qa.tolist()
+        self._qdot_cmd = [0.0] * len(self._joints)
+        self._limit_hit = [False] * len(self._joints)
         pb.performCollisionDetection(physicsClientId=self._cid)
         self._truth = self._read_truth()
 
@@ -427,7 +456,7 @@ class PyBulletPlant(Plant):
     @property
     def q_ref(self) -> np.ndarray:
         """The integrated joint position reference the motors track."""
-        return self._q_ref.copy()
+        return np.array(self._q_ref)
 
     def close(self) -> None:
         if self._client is not None:
@@ -519,7 +548,7 @@ class PyBulletPlant(Plant):
         )
         dist, _ = self.surface.distance_and_normal(centre)
         penetration = max(0.0, self.robot.tip_radius_m - dist)
-        hit = self._limit_hit.tolist()
+        hit = self._limit_hit
         at_pos = tuple(
             h or qi <= lo or qi >= hi
             for h, qi, lo, hi in zip(hit, q_list, self._lower_tol, self._upper_tol, strict=True)
