@@ -23,7 +23,13 @@ a Group 3-like Xmate7Pro one (1 ms control, 4 ms sensor), and the default with
 ``--baseline DIR`` compares against another checkout (e.g. ``git archive HEAD | tar
 -x -C /tmp/base``): one worker subprocess per tree, each importing its tree's code;
 every case runs on both trees back to back (which goes first alternates), and the
-table gains the baseline's medians and the ratio after / before.
+table gains the baseline's medians and the ratio after / before. ``--baseline-rev REV``
+does the ``git archive`` itself (into a temporary folder), e.g. ``--baseline-rev 938ee12``.
+
+``--cpu-time`` divides by the process's CPU time (``time.process_time``) instead of the
+wall time: on a machine shared with other work the time spent waiting for a core is
+left out, so the figures move far less between repetitions (the rtf is then that of
+an otherwise idle core).
 """
 
 from __future__ import annotations
@@ -49,6 +55,9 @@ from services.recorder.core import RecorderSink
 from services.runtime.inprocess import run_inprocess
 
 __all__ = ["main"]
+
+#: The clock the cases are timed with (``--cpu-time``: the process's CPU time).
+_clock: Callable[[], float] = time.perf_counter
 
 #: The Group 3-like Xmate7Pro case as issue 9 words it; some config versions do not
 #: resolve a named part given by ``--set`` (robot=...), then group3_flat stands in.
@@ -84,10 +93,10 @@ def _plant_alone(s: Scenario, steps: int) -> float:
         for _ in range(400):
             plant.step()
         _targets(plant, np.array([*s.motion.tangential_velocity_m_s, 0.0, 0.0, 0.0]))
-        t0 = time.perf_counter()
+        t0 = _clock()
         for _ in range(steps):
             plant.step()
-        wall = time.perf_counter() - t0
+        wall = _clock() - t0
         return steps * plant.step_ns * 1e-9 / wall
     finally:
         plant.close()
@@ -101,11 +110,11 @@ def _inprocess(s: Scenario, record: bool, tmp: Path) -> float:
     cores = build_cores(s)
     sink = RecorderSink.open(tmp / f"{s.name}.mcap", rig=s.rig) if record else None
     try:
-        t0 = time.perf_counter()
+        t0 = _clock()
         run_inprocess(cores, s.duration_ns, sink, rig=s.rig)
         if sink is not None:
             sink.stop()
-        wall = time.perf_counter() - t0
+        wall = _clock() - t0
     finally:
         for c in cores:
             close = getattr(getattr(c, "plant", None), "close", None)
@@ -149,6 +158,8 @@ class _Worker:
                "--duration", str(args.duration), "--steps", str(args.steps)]
         if args.no_run_scenario:
             cmd.append("--no-run-scenario")
+        if args.cpu_time:
+            cmd.append("--cpu-time")
         env = {**os.environ, "PYTHONPATH": str(tree)}
         self.tree = tree
         self.proc = subprocess.Popen(cmd, cwd=tree, env=env, stdin=subprocess.PIPE,
@@ -192,9 +203,17 @@ def main() -> None:
                     help="skip the complete run_scenario case")
     ap.add_argument("--baseline", type=Path, default=None, metavar="DIR",
                     help="another checkout to compare with, run alternately in subprocesses")
+    ap.add_argument("--baseline-rev", default=None, metavar="REV",
+                    help="a git revision of this repository to compare with (git archive "
+                         "into a temporary folder, then as --baseline)")
+    ap.add_argument("--cpu-time", action="store_true",
+                    help="time by the process's CPU time, not the wall clock (noisy machines)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--steps", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.cpu_time:
+        global _clock
+        _clock = time.process_time
     reps = args.reps if args.reps is not None else (2 if args.quick else 5)
     args.duration = args.duration if args.duration is not None else (2.0 if args.quick else 10.0)
     args.steps = args.steps if args.steps is not None else (1000 if args.quick else 5000)
@@ -206,6 +225,15 @@ def main() -> None:
         return
 
     here = Path(__file__).resolve().parent.parent
+    if args.baseline_rev is not None:
+        if args.baseline is not None:
+            ap.error("--baseline and --baseline-rev exclude each other")
+        base_dir = Path(tempfile.mkdtemp(prefix="bench_speed_base_"))
+        archive = subprocess.run(["git", "-C", str(here), "archive", args.baseline_rev],
+                                 check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(base_dir)], input=archive, check=True)
+        args.baseline = base_dir
+        print(f"baseline {args.baseline_rev} extracted to {base_dir}", flush=True)
     results: dict[str, list[float]] = {k: [] for k in cases}
     base: dict[str, list[float]] = {k: [] for k in cases}
     workers: list[tuple[_Worker, dict[str, list[float]]]] = []
@@ -228,7 +256,8 @@ def main() -> None:
             worker.close()
 
     med = {k: statistics.median(v) for k, v in results.items()}
-    print(f"\nmedian real-time factor (simulated s / wall s), {reps} repetitions, "
+    print(f"\nmedian real-time factor (simulated s / {'CPU' if args.cpu_time else 'wall'} s), "
+          f"{reps} repetitions, "
           f"in-process runs of {duration:g} s, plant alone {steps} steps")
     if args.baseline is not None:
         print(f"  this tree: {here}   baseline: {args.baseline.resolve()}")
