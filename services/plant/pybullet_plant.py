@@ -18,16 +18,16 @@ points (normal + both friction components), plus the vibration force.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
 from services.models import RobotModel
 from services.plant.base import Plant, PlantTruth
-from services.plant.disturbance import Disturbance, DisturbanceConfig
+from services.plant.disturbance import Disturbance
 from services.plant.environment import Environment
 from services.plant.kinematics import TcpKinematics
+from services.plant.pybullet_config import PlantConfig, SurfaceFrame, cross3, rot_between
 from services.plant.quiet import c_stdio_silenced
 
 with c_stdio_silenced():  # the C side prints a build-time banner on import
@@ -42,113 +42,9 @@ POSITION_LIMIT_TOL = 1e-4
 EFFORT_LIMIT_FRACTION = 0.999
 
 
-@dataclass(frozen=True)
-class PlantConfig:
-    """How the PyBullet world is set up.
-
-    step_ms: physics step (ms); a whole number of microseconds.
-    start_height_m: initial gap between the tool tip sphere and the surface along
-        the surface normal (m). Negative starts pressed in by that much (tests,
-        "already in contact" scenarios); must be above -tip radius / 2.
-    contact_point_m: where the tool meets the surface (base frame, m): the surface
-        passes through it with the geometry's normal there. ``None``: under the
-        robot's home TCP, so the arm starts at (or next to) its home pose.
-    dome_top_offset_m: ``curved`` only: where the dome's top is, relative to the
-        contact point, in the base x-y plane (m). (0, 0): the contact point is the
-        top. Otherwise the dome is raised so that it still passes through the
-        contact point, whose normal then tilts away from the top.
-    tool_axis: ``vertical`` (tool along -z of the base, as in the paper, which
-        controls the vertical force also on the slope) or ``normal`` (along -normal).
-    gravity: gravity on the arm and tool (9.81 m/s^2 along -z).
-    position_gain, velocity_gain: PyBullet POSITION_CONTROL gains (its defaults).
-    solver_iterations: constraint solver iterations per step.
-    disturbance: polishing vibration at the TCP; off by default.
-    """
-
-    step_ms: float = 1.0
-    start_height_m: float = 0.002
-    contact_point_m: tuple[float, ...] | None = None
-    dome_top_offset_m: tuple[float, float] = (0.0, 0.0)
-    tool_axis: Literal["vertical", "normal"] = "vertical"
-    gravity: bool = True
-    position_gain: float = 0.1
-    velocity_gain: float = 1.0
-    solver_iterations: int = 50
-    disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.step_ms) and 0.1 <= self.step_ms <= 10.0):
-            raise ValueError(f"step_ms: {self.step_ms} is outside 0.1 .. 10 ms")
-        if abs(self.step_ms * 1000.0 - round(self.step_ms * 1000.0)) > 1e-9:
-            raise ValueError(f"step_ms: {self.step_ms} is not a whole number of microseconds")
-        if not (math.isfinite(self.start_height_m) and -0.01 <= self.start_height_m <= 0.3):
-            raise ValueError(f"start_height_m: {self.start_height_m} is outside -0.01 .. 0.3 m")
-        if self.contact_point_m is not None and (
-            len(self.contact_point_m) != 3
-            or not all(math.isfinite(x) for x in self.contact_point_m)
-        ):
-            raise ValueError("contact_point_m: must be 3 finite values (x, y, z in m) or null")
-        if len(self.dome_top_offset_m) != 2 or not all(
-            math.isfinite(x) for x in self.dome_top_offset_m
-        ):
-            raise ValueError("dome_top_offset_m: must be 2 finite values (x, y in m)")
-        if self.tool_axis not in ("vertical", "normal"):
-            raise ValueError(f"tool_axis: {self.tool_axis!r}; allowed: vertical, normal")
-        if not (0.0 < self.position_gain <= 1.0):
-            raise ValueError(f"position_gain: {self.position_gain} is outside (0, 1]")
-        if not (0.0 <= self.velocity_gain <= 10.0):
-            raise ValueError(f"velocity_gain: {self.velocity_gain} is outside 0 .. 10")
-        if not (1 <= self.solver_iterations <= 1000):
-            raise ValueError(f"solver_iterations: {self.solver_iterations} is outside 1 .. 1000")
-
-    @property
-    def step_ns(self) -> int:
-        return round(self.step_ms * 1_000_000)
-
-
-@dataclass(frozen=True)
-class SurfaceFrame:
-    """Where the surface is: contact point, its normal there, and the signed distance
-    of a point from the undeformed surface (positive outside)."""
-
-    kind: str
-    contact_point: np.ndarray
-    normal: np.ndarray
-    radius_m: float = 0.0
-    centre: np.ndarray = field(default_factory=lambda: np.zeros(3))
-
-    def distance_and_normal(self, p: np.ndarray) -> tuple[float, np.ndarray]:
-        """Signed distance of ``p`` from the surface and the outward normal nearest to it."""
-        if self.kind == "curved":
-            r = p - self.centre
-            n = float(np.linalg.norm(r))
-            return n - self.radius_m, r / n
-        return float(self.normal @ (p - self.contact_point)), self.normal
-
-
-def _rot_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Smallest rotation taking unit vector ``a`` to unit vector ``b``."""
-    v = np.cross(a, b)
-    c = float(a @ b)
-    if np.linalg.norm(v) < 1e-12:
-        if c > 0:
-            return np.eye(3)
-        raise ValueError("antiparallel axes have no unique smallest rotation")
-    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + vx + vx @ vx / (1.0 + c)
-
-
 def _quat_to_matrix(q: Any) -> np.ndarray:
     return np.array(pb.getMatrixFromQuaternion(q)).reshape(3, 3)
 
-
-def _cross(a: Any, b: Any) -> tuple[float, float, float]:
-    # numpy.cross costs ~30 µs a call on 3-vectors; this runs several times a step.
-    return (
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    )
 
 
 class PyBulletPlant(Plant):
@@ -186,6 +82,8 @@ class PyBulletPlant(Plant):
 
     # -- set-up -------------------------------------------------------------------
     def _build(self) -> None:
+        # Long: the world is built in PyBullet's order (reset, gravity, arm, tool,
+        # surface, contact parameters); each step depends on the bodies made before it.
         c = self._bullet
         cfg, robot, env = self.config, self.robot, self.environment
         c.resetSimulation()
@@ -323,7 +221,7 @@ class PyBulletPlant(Plant):
         axis = -s.normal if self.config.tool_axis == "normal" else np.array([0.0, 0.0, -1.0])
         q_home = np.array(self.robot.home_q, dtype=float)
         _, r_home = self.kin.fk(q_home)
-        rot = _rot_between(r_home[:, 2], axis) @ r_home
+        rot = rot_between(r_home[:, 2], axis) @ r_home
         # Sphere centre on the normal line through the contact point, gap h.
         centre = s.contact_point + (r + self.config.start_height_m) * s.normal
         target = centre + r * axis
@@ -486,6 +384,8 @@ class PyBulletPlant(Plant):
         return np.array(ls[4]) + _quat_to_matrix(ls[5]) @ self._tip_centre_local
 
     def _read_truth(self) -> PlantTruth:
+        # Long: one PyBullet read of the whole ground truth, in the order of the
+        # GroundTruth fields; splitting it would add calls on the 1 kHz path.
         # Plain float arithmetic throughout: this runs every physics step and numpy's
         # per-call overhead on 3-vectors exceeds the arithmetic many times over.
         cid = self._cid
@@ -503,7 +403,7 @@ class PyBulletPlant(Plant):
         m = pb.getMatrixFromQuaternion(sensor[5])  # row-major sensor -> base rotation
         fd = self._last_disturbance
         fx, fy, fz = float(fd[0]), float(fd[1]), float(fd[2])
-        tsx, tsy, tsz = _cross((pt[0] - ps[0], pt[1] - ps[1], pt[2] - ps[2]), (fx, fy, fz))
+        tsx, tsy, tsz = cross3((pt[0] - ps[0], pt[1] - ps[1], pt[2] - ps[2]), (fx, fy, fz))
         ttx = tty = ttz = 0.0
         touching = False
         for cp in pb.getContactPoints(
@@ -522,9 +422,9 @@ class PyBulletPlant(Plant):
             )
             at = cp[5]
             fx, fy, fz = fx + f[0], fy + f[1], fz + f[2]
-            a = _cross((at[0] - ps[0], at[1] - ps[1], at[2] - ps[2]), f)
+            a = cross3((at[0] - ps[0], at[1] - ps[1], at[2] - ps[2]), f)
             tsx, tsy, tsz = tsx + a[0], tsy + a[1], tsz + a[2]
-            b = _cross((at[0] - pt[0], at[1] - pt[1], at[2] - pt[2]), f)
+            b = cross3((at[0] - pt[0], at[1] - pt[1], at[2] - pt[2]), f)
             ttx, tty, ttz = ttx + b[0], tty + b[1], ttz + b[2]
             touching = touching or cp[8] <= 0.0
         # Base -> sensor: multiply by the transpose of m.

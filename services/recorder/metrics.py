@@ -43,8 +43,22 @@ from typing import Any
 
 import numpy as np
 
-from protocol import Event, GroundTruth, Message, ServiceStats, WrenchSample
+from protocol import Event, ServiceStats
+from services.recorder.forces import (
+    _unit,
+    moving_mean,
+    pressing_force,
+    time_above,
+    true_pressing_force,
+    truth_steps,
+)
 from services.recorder.mcap_writer import SCENARIO_METADATA, RecordedMessage, Recording
+from services.recorder.safety import (
+    MAX_LISTED_EVENTS,
+    STOP_KINDS,
+    force_limit_from_metadata,
+    safety_report,
+)
 
 __all__ = [
     "DEFAULT_CONTACT_THRESHOLD_N",
@@ -67,122 +81,19 @@ __all__ = [
 DEFAULT_SETTLE_BAND_N = 0.5
 #: Trailing moving-mean window (s) the settle band is applied to.
 DEFAULT_SETTLE_WINDOW_S = 1.0
-#: Robot events that end a stop (the robot runs again).
-_RESUME_KINDS = ("reenabled", "running")
 DEFAULT_CONTACT_THRESHOLD_N = 1.0
-#: Event kinds reported as stops (the robot stopped or the run failed).
-STOP_KINDS: tuple[str, ...] = ("watchdog_stop", "protective_stop", "run_failed")
-#: At most this many stop events are listed (a flapping watchdog can emit many);
-#: ``stop_event_counts`` always has the full counts.
-MAX_LISTED_EVENTS = 100
 
 _NS = 1e-9
 
 
-def _unit(normal: Sequence[float]) -> np.ndarray:
-    n = np.asarray(normal, dtype=float)
-    if n.shape != (3,):
-        raise ValueError(f"normal_sensor: expected 3 components, got {n.shape}")
-    norm = float(np.linalg.norm(n))
-    if not math.isfinite(norm) or norm == 0.0:
-        raise ValueError("normal_sensor: must be a finite non-zero vector")
-    return n / norm
 
 
-def _messages(items: Iterable[RecordedMessage | Message]) -> Iterable[Message]:
-    for it in items:
-        yield it.message if isinstance(it, RecordedMessage) else it
 
 
-def pressing_force(
-    items: Iterable[RecordedMessage | Message],
-    *,
-    normal_sensor: Sequence[float] = (0.0, 0.0, 1.0),
-    time_field: str = "sample_ns",
-    t0_ns: int = 0,
-    source: str | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """(times_s, F_p) of the WrenchSample messages among ``items``, sorted by time.
-
-    time_field: ``sample_ns`` (the sensor's sample instant, default) or
-        ``stamp_ns`` (when it was published).
-    source: keep only samples from this publisher (default: all).
-    Duplicates (same source and seq, e.g. a link that duplicates) count once.
-    """
-    if time_field not in ("sample_ns", "stamp_ns"):
-        raise ValueError(f"time_field: {time_field!r} is not 'sample_ns' or 'stamp_ns'")
-    n = _unit(normal_sensor)
-    seen: set[tuple[str, int]] = set()
-    rows: list[tuple[int, float]] = []
-    for m in _messages(items):
-        if not isinstance(m, WrenchSample) or (source is not None and m.source != source):
-            continue
-        ident = (m.source, m.seq)
-        if ident in seen:
-            continue
-        seen.add(ident)
-        rows.append((getattr(m, time_field), -float(np.dot(m.force_N, n))))
-    rows.sort(key=lambda r: r[0])
-    t = np.array([(r[0] - t0_ns) * _NS for r in rows], dtype=float)
-    f = np.array([r[1] for r in rows], dtype=float)
-    return t, f
 
 
-def true_pressing_force(
-    items: Iterable[RecordedMessage | Message],
-    *,
-    normal_sensor: Sequence[float] = (0.0, 0.0, 1.0),
-    t0_ns: int = 0,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(times_s, F_p, contact) from GroundTruth ``wrench_sensor``, by ``sim_ns``."""
-    n = _unit(normal_sensor)
-    rows: dict[int, tuple[float, bool]] = {}
-    for m in _messages(items):
-        if isinstance(m, GroundTruth):
-            rows.setdefault(m.sim_ns, (-float(np.dot(m.wrench_sensor[:3], n)), m.contact))
-    keys = sorted(rows)
-    t = np.array([(k - t0_ns) * _NS for k in keys], dtype=float)
-    f = np.array([rows[k][0] for k in keys], dtype=float)
-    c = np.array([rows[k][1] for k in keys], dtype=bool)
-    return t, f, c
 
 
-def truth_steps(
-    items: Iterable[RecordedMessage | Message],
-    *,
-    normal_sensor: Sequence[float] = (0.0, 0.0, 1.0),
-    t0_ns: int = 0,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(times_s, |F| N, F_p N) at every physics step the GroundTruth messages cover.
-
-    A GroundTruth's ``wrench_trace`` holds the sensor-frame wrench of each step
-    since the previous one (evenly spaced between the two ``sim_ns``); the
-    force magnitude is frame-free and F_p is taken along ``normal_sensor``.
-    Trace steps of the first truth (no previous instant) are left out.
-    """
-    n = _unit(normal_sensor)
-    truths: dict[int, GroundTruth] = {}
-    for m in _messages(items):
-        if isinstance(m, GroundTruth):
-            truths.setdefault(m.sim_ns, m)
-    times: list[np.ndarray] = []
-    forces: list[np.ndarray] = []
-    prev: int | None = None
-    for k in sorted(truths):
-        m = truths[k]
-        tr = np.asarray(m.wrench_trace, dtype=float).reshape(-1, 6)
-        if prev is not None and len(tr):
-            dt = (k - prev) / (len(tr) + 1)
-            times.append(prev + dt * np.arange(1, len(tr) + 1))
-            forces.append(tr[:, :3])
-        times.append(np.array([float(k)]))
-        forces.append(np.asarray(m.wrench_sensor[:3], dtype=float).reshape(1, 3))
-        prev = k
-    if not times:
-        return np.array([]), np.array([]), np.array([])
-    t = (np.concatenate(times) - t0_ns) * _NS
-    f = np.concatenate(forces)
-    return t, np.sqrt(np.sum(f * f, axis=1)), -(f @ n)
 
 
 def settle_time(t_s: np.ndarray, F_N: np.ndarray, F_d: float, band_N: float) -> float | None:
@@ -200,35 +111,8 @@ def settle_time(t_s: np.ndarray, F_N: np.ndarray, F_d: float, band_N: float) -> 
     return float(t_s[last + 1])
 
 
-def moving_mean(t_s: np.ndarray, F_N: np.ndarray, window_s: float) -> np.ndarray:
-    """Trailing mean of ``F_N`` over the samples with ``t_i - window_s < t <= t_i``.
-
-    Near the start the window holds fewer samples; ``window_s = 0`` returns the
-    samples themselves.
-    """
-    if not (math.isfinite(window_s) and window_s >= 0.0):
-        raise ValueError("settle_window_s: must be a finite number >= 0")
-    t = np.asarray(t_s, dtype=float)
-    f = np.asarray(F_N, dtype=float)
-    if window_s == 0.0 or len(f) == 0:
-        return f.copy()
-    cs = np.concatenate([[0.0], np.cumsum(f)])
-    lo = np.searchsorted(t, t - window_s, side="right")
-    hi = np.arange(1, len(f) + 1)
-    out: np.ndarray = (cs[hi] - cs[lo]) / (hi - lo)
-    return out
 
 
-def time_above(t_s: np.ndarray, F_N: np.ndarray, threshold: float) -> float:
-    """Time (s) a sample-and-hold series spends above ``threshold``.
-
-    Sample i holds until sample i + 1; the last sample holds for no time.
-    """
-    t = np.asarray(t_s, dtype=float)
-    f = np.asarray(F_N, dtype=float)
-    if len(t) < 2:
-        return 0.0
-    return float(np.sum(np.diff(t)[f[:-1] > threshold]))
 
 
 @dataclass(frozen=True)
@@ -294,92 +178,8 @@ def force_statistics(
     )
 
 
-def safety_report(
-    items: Sequence[RecordedMessage | Message],
-    events: Sequence[Event],
-    *,
-    F_d: float,
-    force_limit_N: float | None,
-    normal_sensor: Sequence[float] = (0.0, 0.0, 1.0),
-    t0_ns: int = 0,
-) -> dict[str, Any]:
-    """Force-limit and stop metrics of a run (``safety`` in metrics.json, docs/metrics.md).
-
-    Forces per physics step from GroundTruth (:func:`truth_steps`), or, when no
-    truth was recorded, per F/T sample (``force_source`` says which). Each
-    robot stop (``protective_stop``/``watchdog_stop`` event) runs until the
-    robot's next ``reenabled``/``running``/stop event, or the end: its travel is
-    the largest distance of the tool from where it was at the stop's tick, its
-    peak the largest force magnitude in that time.
-    """
-    ts, fmag, fp = truth_steps(items, normal_sensor=normal_sensor, t0_ns=t0_ns)
-    source = "truth"
-    if len(ts) == 0:
-        source = "sensor"
-        n = _unit(normal_sensor)
-        rows = sorted({(m.sample_ns, m.source, m.seq): np.asarray(m.force_N, dtype=float)
-                       for m in _messages(items) if isinstance(m, WrenchSample)}.items())
-        ts = np.array([(k[0] - t0_ns) * _NS for k, _ in rows], dtype=float)
-        fmag = np.array([float(np.linalg.norm(v)) for _, v in rows], dtype=float)
-        fp = np.array([-float(np.dot(v, n)) for _, v in rows], dtype=float)
-    truths: dict[int, GroundTruth] = {}
-    for m in _messages(items):
-        if isinstance(m, GroundTruth):
-            truths.setdefault(m.sim_ns, m)
-    keys = sorted(truths)
-    tt = np.array([(k - t0_ns) * _NS for k in keys], dtype=float)
-    pos = np.array([truths[k].tool_position_m for k in keys], dtype=float).reshape(-1, 3)
-    speed = np.array([math.hypot(*truths[k].tool_twist[:3]) for k in keys], dtype=float)
-
-    robot_events = sorted((ev for ev in events if ev.source == "robot_server"),
-                          key=lambda ev: (ev.stamp_ns, ev.seq))
-    stops: list[dict[str, Any]] = []
-    for i, ev in enumerate(robot_events):
-        if ev.kind not in ("protective_stop", "watchdog_stop"):
-            continue
-        t_stop = (ev.stamp_ns - t0_ns) * _NS
-        end = next(((e.stamp_ns - t0_ns) * _NS for e in robot_events[i + 1:]
-                    if e.kind in (*_RESUME_KINDS, "protective_stop", "watchdog_stop")), None)
-        t_end = math.inf if end is None else end
-        row: dict[str, Any] = {"t_s": t_stop, "kind": ev.kind, "until_s": end,
-                               "speed_at_stop_m_s": None, "travel_m": None,
-                               "peak_force_N": None, "peak_time_s": None}
-        before = np.flatnonzero(tt <= t_stop)
-        if len(before):
-            j = int(before[-1])
-            row["speed_at_stop_m_s"] = float(speed[j])
-            during = (tt >= t_stop) & (tt < t_end)
-            d = np.linalg.norm(pos[during] - pos[j], axis=1) if during.any() else np.zeros(1)
-            row["travel_m"] = float(np.max(d))
-        w = np.flatnonzero((ts >= t_stop) & (ts < t_end))
-        if len(w):
-            k = int(w[np.argmax(fmag[w])])
-            row["peak_force_N"], row["peak_time_s"] = float(fmag[k]), float(ts[k])
-        stops.append(row)
-    return {
-        "force_source": source,
-        "force_limit_N": force_limit_N,
-        "time_above_force_limit_s": (None if force_limit_N is None
-                                     else time_above(ts, fmag, force_limit_N)),
-        "time_above_2F_d_s": time_above(ts, fp, 2.0 * F_d),
-        "peak_force_magnitude_N": float(np.max(fmag)) if len(fmag) else None,
-        "stops": stops[:MAX_LISTED_EVENTS],
-    }
 
 
-def _force_limit_from_metadata(meta: Mapping[str, str]) -> float | None:
-    """``robot.server.force_limit_N`` of the resolved scenario in the recording."""
-    raw = meta.get("config")
-    if not raw:
-        return None
-    import yaml
-
-    try:
-        cfg = yaml.safe_load(raw)
-        v = cfg["robot"]["server"]["force_limit_N"]
-    except (yaml.YAMLError, KeyError, TypeError):
-        return None
-    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
 
 
 _REJECT_TOPIC = re.compile(r" on (\S+):")
@@ -490,6 +290,8 @@ def compute_metrics(
     is a :class:`Recording`. ``wall_s`` is the run's wall-clock duration as the
     launcher measured it (this module reads no clock); ``rtf = sim_s / wall_s``.
     """
+    # Long: metrics.json field by field, in the order docs/metrics.md defines
+    # them; each block is a few lines reading the same decoded recording.
     items = list(recording)
     meta: Mapping[str, str] = {}
     if isinstance(recording, Recording):
@@ -518,7 +320,7 @@ def compute_metrics(
                           settle_band_N=settle_band_N, contact_threshold_N=contact_threshold_N,
                           settle_window_s=settle_window_s)
     if force_limit_N is None:
-        force_limit_N = _force_limit_from_metadata(meta)
+        force_limit_N = force_limit_from_metadata(meta)
 
     truth: dict[str, Any] | None = None
     tt, tf, tc = true_pressing_force(items, normal_sensor=normal_sensor, t0_ns=t0_ns)

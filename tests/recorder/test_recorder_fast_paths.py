@@ -17,6 +17,7 @@ from recorder_samples import sample_messages
 
 import protocol
 from protocol import GroundTruth, RobotState
+from services.recorder import json_codec as jc
 from services.recorder import mcap_writer as mw
 
 
@@ -57,7 +58,7 @@ def _messages() -> list[protocol.Message]:
 
 def test_json_is_byte_identical_to_the_c_encoder() -> None:
     for msg in _messages():
-        assert mw.message_to_json(msg) == mw._json_reference(msg), msg
+        assert jc.message_to_json(msg) == jc._json_reference(msg), msg
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
@@ -66,9 +67,9 @@ def test_json_refuses_non_finite_floats(bad: float) -> None:
     for msg in (dataclasses.replace(truth, penetration_m=bad),
                 dataclasses.replace(truth, q_rad=(0.0, bad, 0.0, 0.0, 0.0, 0.0, 0.0))):
         with pytest.raises(ValueError):
-            mw._json_reference(msg)
+            jc._json_reference(msg)
         with pytest.raises(ValueError):
-            mw.message_to_json(msg)
+            jc.message_to_json(msg)
 
 
 def _write(path: Path, fast: bool) -> bytes:

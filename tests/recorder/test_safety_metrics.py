@@ -7,8 +7,8 @@ import pytest
 
 from protocol import Event, GroundTruth
 from services.recorder.metrics import (
-    _force_limit_from_metadata,
     compute_metrics,
+    force_limit_from_metadata,
     moving_mean,
     safety_report,
     time_above,
@@ -116,9 +116,9 @@ def test_moving_mean_and_the_noisy_settle_time() -> None:
 
 def test_force_limit_comes_from_the_recorded_scenario() -> None:
     cfg = "robot:\n  server:\n    force_limit_N: 42.0\n"
-    assert _force_limit_from_metadata({"config": cfg}) == 42.0
-    assert _force_limit_from_metadata({}) is None
-    assert _force_limit_from_metadata({"config": "robot: 3"}) is None
+    assert force_limit_from_metadata({"config": cfg}) == 42.0
+    assert force_limit_from_metadata({}) is None
+    assert force_limit_from_metadata({"config": "robot: 3"}) is None
 
 
 def test_compute_metrics_has_the_safety_block() -> None:
