@@ -1,14 +1,16 @@
 """Lockstep speed on real scenarios: real-time factor, instants/s and ticks/s.
 
     .venv/bin/python benchmarks/bench_lockstep.py [--repeats 3] [--seconds 10]
-        [--modes hosted,separate,inprocess] [--baseline /path/to/other/checkout]
+        [--modes hosted,external,separate,inprocess] [--baseline /path/to/other/checkout]
         [--only default-spring1d,...]
 
 Each run is ``run_scenario(...)`` in a fresh interpreter (the same supervisor,
 hosts and recorder as ``forcehil run``). Modes, interleaved in every repetition so
 they see the same machine load: ``hosted`` = lockstep as ``forcehil run`` does it
 (plant, ft_sensor, robot_server beside the clock master, controller and recorder
-remote), ``separate`` = ``--separate-processes`` (one process per service), and
+remote), ``external`` = hosted with the built-in law in an external process that
+speaks only the wire (the swapped-controller path), ``separate`` =
+``--separate-processes`` (one process per service), and
 ``inprocess`` = the in-process runtime with the MCAP recorder (the ceiling a
 lockstep run approaches; its wall time is ``run_inprocess`` alone). Lockstep wall
 time is the clock master's own ``wall_s`` (round 0 to the stop tick: process
@@ -50,7 +52,11 @@ CASES: dict[str, tuple[str, list[str]]] = {
 HOSTS = ("plant", "ft_sensor", "robot_server", "controller")
 
 
-MODES = ("hosted", "separate", "inprocess")
+MODES = ("hosted", "external", "separate", "inprocess")
+#: ``external``: hosted lockstep with the built-in law in a process that speaks only the
+#: wire (tests/support/controllers/builtin_law.py), behind the ExternalController stand-in.
+EXTERNAL_CMD = (f"{sys.executable} "
+                f"{os.path.join(ROOT, 'tests', 'support', 'controllers', 'builtin_law.py')}")
 
 
 def _worker(case: str, seconds: float, out: str, mode: str = "hosted") -> dict[str, Any]:
@@ -76,7 +82,9 @@ def _worker(case: str, seconds: float, out: str, mode: str = "hosted") -> dict[s
             captured["summary"] = summ
             return summ
 
-        ip.run_inprocess = run_ip  # type: ignore[assignment]
+        import services.launch.run as launch_run
+
+        launch_run.run_inprocess = run_ip  # type: ignore[assignment]
         run_scenario(s, "inprocess", out)
         summ = captured["summary"]
         wall = captured["wall"]
@@ -92,7 +100,8 @@ def _worker(case: str, seconds: float, out: str, mode: str = "hosted") -> dict[s
         return s
 
     ls.ClockMaster.run = run  # type: ignore[method-assign]
-    run_scenario(s, "lockstep", out, separate=mode == "separate")
+    run_scenario(s, "lockstep", out, separate=mode == "separate",
+                 controller_cmd=EXTERNAL_CMD if mode == "external" else None)
     summ = captured["summary"]
     stats: dict[str, dict[str, float]] = {}
     from protocol import ServiceStats
