@@ -248,6 +248,11 @@ class _Rig:
             rig=s.rig, runtime="lockstep", wait_timeout_s=DEFAULT_WAIT_TIMEOUT_S))
         local: list[InProcessParticipant] = list(hosts)
         if self.external:
+            # No tick follows a sample to flush the batched puts: the sample goes express,
+            # and takes the states batched before it out in order.
+            for h in hosts:
+                if Topic.WRENCH in h.host.core.outputs:
+                    h.host.express_topics.add(Topic.WRENCH)
             robot = next(h for h in hosts if Topic.COMMAND in h.host.core.inputs)
             target = robot.proxied_by("controller", Topic.COMMAND)
             local.append(ExternalController(self.session, s.rig, spec_of(ControllerCore),

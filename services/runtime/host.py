@@ -136,6 +136,9 @@ class ServiceHost(ABC):
         self._next_stats_ns = STATS_INTERVAL_NS
         #: what the waiting thread waits for (inbox lock held); None: wake always
         self._waiting: Callable[[], bool] | None = None
+        #: topics put express even when data is batched: a batched put waits in the
+        #: batch until something flushes it, an express one takes the batch out with it
+        self.express_topics: set[Topic] = {Topic.CLOCK_DONE, Topic.CLOCK_TICK}
 
     # -- publishing ---------------------------------------------------------------------
     def _pub(self, topic: Topic, suffix: str = "") -> Any:
@@ -144,7 +147,7 @@ class ServiceHost(ABC):
             k = key(self.opt.rig, topic, suffix) if suffix else key(self.opt.rig, topic)
             # Express costs a syscall per put per peer; batching holds a message until
             # the batch leaves. Clock messages always go express: a round waits on them.
-            express = self.express_data or topic in (Topic.CLOCK_DONE, Topic.CLOCK_TICK)
+            express = self.express_data or topic in self.express_topics
             p = self.session.declare_publisher(
                 k, congestion_control=zenoh.CongestionControl.BLOCK, express=express)
             self._pubs[(topic, suffix)] = p
