@@ -13,7 +13,6 @@ from typing import Literal
 
 import zenoh
 
-from services.assembly import build_core
 from services.config.scenario import Scenario
 from services.core import ServiceCore
 from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S, HostOptions, ServiceHost
@@ -48,6 +47,11 @@ def run_core(name: str, s: Scenario, runtime: Literal["lockstep", "realtime"],
     Realtime without ``t0_ns`` waits for the supervisor's start tick, which
     carries the rig's time 0.
     """
+    # Imported here, not at the top: building a core loads pinocchio or PyBullet
+    # (seconds on a cold machine), and the recorder process and the tests' toy hosts
+    # use this module's light helpers without any core of a scenario.
+    from services.assembly import build_core
+
     core = build_core(name, s, runtime)
     opts = HostOptions(
         rig=s.rig,

@@ -10,13 +10,15 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import signal
 import sys
 from collections.abc import Callable, Sequence
 
 from services.apps.zenoh_flags import add_zenoh_args, zenoh_options
 from services.core import ServiceCore
-from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S, HostOptions
-from services.runtime.service import make_host, on_stop_signals
+from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S, HostOptions, ServiceHost
+from services.runtime.lockstep_host import LockstepHost
+from services.runtime.realtime import RealtimeHost
 from services.runtime.zenoh_session import from_env, open_session
 
 
@@ -51,8 +53,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     opts = HostOptions(rig=rig, runtime=a.runtime, wait_timeout_s=a.wait_timeout_s,
                        t0_ns=a.t0_ns, until_ns=a.until_ns)
     with open_session(zenoh_options(a)) as session:
-        host = make_host(core, session, opts)
-        on_stop_signals(host.request_stop)
+        # Not services.runtime.service: it loads the scenario machinery, seconds on a
+        # loaded machine, and a realtime toy host must be up before its t0.
+        host: ServiceHost = (LockstepHost if a.runtime == "lockstep" else RealtimeHost)(
+            core, session, opts)
+        signal.signal(signal.SIGTERM, lambda *_: host.request_stop())
+        signal.signal(signal.SIGINT, lambda *_: host.request_stop())
         return host.run()
 
 
