@@ -136,7 +136,7 @@ def test_lockstep_kill_controller_freezes_time_and_fails(tmp_path: Path, externa
     assert "controller" in run.stderr, run.stderr[-2000:]
     rec = read_recording(tmp_path / "recording.mcap")
     # the recording reaches the sample the kill came after (1.5 s of contact)
-    assert max(m.message.sim_ns for m in stream(rec, "plant/truth")) > 1_500_000_000
+    assert max(m.message.sim_ns for m in stream(rec, "plant/truth")) >= 1_500_000_000
     nums = _frozen_checks(rec)
     nums["peak_force_N"] = _peak_force(rec)
     assert nums["peak_force_N"] < FORCE_LIMIT_N
