@@ -22,6 +22,7 @@ from protocol import RECORDER_COUNTS, ClockTick, DecodeError, Topic, decode_any,
 from services.config.scenario import Scenario
 from services.recorder.outputs import RecorderSink, finish_run, run_metadata, subscription_key
 from services.runtime.realtime import START_T0_KEY
+from services.runtime.rtpolicy import apply_policy, policy_for
 from services.runtime.service import on_stop_signals
 from services.runtime.zenoh_session import LivelinessWatcher, ZenohOptions, announce, open_session
 
@@ -49,6 +50,8 @@ def run_recorder(s: Scenario, runtime: str, out: Path, zenoh_options: ZenohOptio
     where no launcher does it).
     """
     out.mkdir(parents=True, exist_ok=True)
+    if runtime == "realtime":
+        print(apply_policy(policy_for("recorder")), file=sys.stderr, flush=True)
     sink = RecorderSink.open(out / "recording.mcap", rig=s.rig,
                              metadata=run_metadata(s, runtime, 0))
     st = _RecorderState()

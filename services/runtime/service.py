@@ -8,6 +8,7 @@ for, and stop cleanly on SIGTERM / SIGINT.
 from __future__ import annotations
 
 import signal
+import sys
 from collections.abc import Callable
 from typing import Literal
 
@@ -18,6 +19,7 @@ from services.core import ServiceCore
 from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S, HostOptions, ServiceHost
 from services.runtime.lockstep_host import LockstepHost
 from services.runtime.realtime import RealtimeHost
+from services.runtime.rtpolicy import apply_policy, policy_for
 from services.runtime.zenoh_session import ZenohOptions, open_session
 
 __all__ = ["make_host", "on_stop_signals", "run_core"]
@@ -61,6 +63,9 @@ def run_core(name: str, s: Scenario, runtime: Literal["lockstep", "realtime"],
         until_ns=s.duration_ns if runtime == "realtime" else None,
         wait_start=runtime == "realtime" and t0_ns is None,
     )
+    if runtime == "realtime":
+        # Before the session opens: its threads inherit the scheduling policy.
+        print(apply_policy(policy_for(name)), file=sys.stderr, flush=True)
     with open_session(zenoh_options) as session:
         host = make_host(core, session, opts)
         on_stop_signals(host.request_stop)

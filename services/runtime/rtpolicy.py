@@ -1,0 +1,92 @@
+"""What real rigs do to keep their clock: ``SCHED_FIFO``, ``mlockall``, CPU affinity.
+
+A realtime service process asks for them at start, each where the OS permits it,
+and falls back to the default scheduler otherwise; :func:`apply_policy` returns one
+line saying what it got, which the service prints to its log.
+
+Priorities follow the data flow of a rig, the ones that stamp time highest: the
+F/T sensor and the robot server sample and command on their grids, the
+controller answers them, the plant steps between them, the recorder only
+listens. They stay below the kernel's own threads (50 is the default of threaded
+IRQs) and well under 99. The kernel's RT throttling
+(``/proc/sys/kernel/sched_rt_runtime_us``, 95 % of each second by default) keeps
+a spinning FIFO process from starving the rest of the machine.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+from dataclasses import dataclass
+
+__all__ = ["DEFAULT_PRIORITIES", "RealtimePolicy", "apply_policy", "policy_for"]
+
+#: SCHED_FIFO priority per service (1..99; higher runs first).
+DEFAULT_PRIORITIES: dict[str, int] = {
+    "ft_sensor": 45, "robot_server": 45, "controller": 40, "plant": 35, "recorder": 20,
+    "clock": 20,
+}
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+ENV_DISABLE = "FORCEHIL_NO_RT"
+
+
+@dataclass(frozen=True)
+class RealtimePolicy:
+    """What a realtime service asks of the OS.
+
+    priority: SCHED_FIFO priority (1-99), None for the default scheduler.
+    lock_memory: ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault on the loop.
+    cpus: CPUs the process may run on, None for all.
+    """
+
+    priority: int | None = None
+    lock_memory: bool = False
+    cpus: tuple[int, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.priority is not None and not 1 <= self.priority <= 99:
+            raise ValueError(f"priority: {self.priority} must be in 1..99 or None")
+        if self.cpus is not None and (not self.cpus or any(c < 0 for c in self.cpus)):
+            raise ValueError(f"cpus: {self.cpus} must be CPU numbers >= 0, or None")
+
+
+def policy_for(service: str, env: dict[str, str] | None = None) -> RealtimePolicy:
+    """The policy of ``service``: FIFO at its priority, memory locked, all CPUs but the
+    first for the time-stamping services on a machine with more than two (the first
+    keeps the launcher and the OS). ``FORCEHIL_NO_RT=1`` asks for none of it."""
+    e = os.environ if env is None else env
+    if e.get(ENV_DISABLE, "") not in ("", "0"):
+        return RealtimePolicy()
+    n = os.cpu_count() or 1
+    cpus = tuple(range(1, n)) if n > 2 and service in ("ft_sensor", "robot_server") else None
+    return RealtimePolicy(priority=DEFAULT_PRIORITIES.get(service, 30), lock_memory=True,
+                          cpus=cpus)
+
+
+def apply_policy(policy: RealtimePolicy) -> str:
+    """Ask for ``policy`` for this process; one line saying what was granted and what fell
+    back, and why. Never raises for a refusal: the run goes on with the default."""
+    got: list[str] = []
+    if policy.priority is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(policy.priority))
+            got.append(f"SCHED_FIFO {policy.priority}")
+        except (PermissionError, OSError, AttributeError) as exc:
+            got.append(f"default scheduler (SCHED_FIFO refused: {exc})")
+    if policy.lock_memory:
+        libc_name = ctypes.util.find_library("c")
+        try:
+            libc = ctypes.CDLL(libc_name or "libc.so.6", use_errno=True)
+            if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+                raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
+            got.append("memory locked")
+        except OSError as exc:
+            got.append(f"memory not locked (mlockall refused: {exc})")
+    if policy.cpus is not None:
+        try:
+            os.sched_setaffinity(0, policy.cpus)
+            got.append(f"CPUs {list(policy.cpus)}")
+        except (PermissionError, OSError, AttributeError) as exc:
+            got.append(f"all CPUs (affinity refused: {exc})")
+    return "realtime policy: " + (", ".join(got) if got else "none asked (FORCEHIL_NO_RT)")
