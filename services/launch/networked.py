@@ -53,6 +53,7 @@ from services.runtime.participants import InProcessParticipant, LockstepError, s
 from services.runtime.zenoh_session import (
     LivelinessWatcher,
     ZenohOptions,
+    any_port_endpoint,
     free_tcp_endpoint,
     open_session,
 )
@@ -87,13 +88,13 @@ def _topology(net: NetworkOptions) -> _Topology:
     if net.connect or net.mode == "client":
         mode = net.mode or "peer"
         listen: Callable[[], str | None] = (
-            (lambda: None) if mode == "client" else (lambda: free_tcp_endpoint()))
+            (lambda: None) if mode == "client" else any_port_endpoint)
         return _Topology(ZenohOptions(mode=mode, connect=net.connect,  # type: ignore[arg-type]
                                       listen=net.listen, cfg_file=net.cfg_file),
                          mode, net.connect, listen)
     ep = free_tcp_endpoint()
     return _Topology(ZenohOptions(mode="peer", connect=(ep,), listen=(ep,),
-                                  cfg_file=net.cfg_file), "peer", (ep,), free_tcp_endpoint)
+                                  cfg_file=net.cfg_file), "peer", (ep,), any_port_endpoint)
 
 
 def participant_specs(with_controller: bool) -> list[Any]:

@@ -14,6 +14,7 @@ from services.runtime import ClockMaster, HostOptions, LockstepError, local_host
 from services.runtime.external import ExternalController
 from services.runtime.zenoh_session import (
     ZenohOptions,
+    any_port_endpoint,
     free_tcp_endpoint,
     open_session,
 )
@@ -88,7 +89,7 @@ def _start_rig(rig: str, ep: str, extra: dict[str, list[str]] | None = None,
     return {c.name: host_command("tests.support.toycores:make",
                                  {"service": c.name, **toy_kwargs(c.name, 8, 50)}, rig,
                                  (runtime or {}).get(c.name, "lockstep"),
-                                 ZenohOptions(connect=(ep,), listen=(free_tcp_endpoint(),)),
+                                 ZenohOptions(connect=(ep,), listen=(any_port_endpoint(),)),
                                  (extra or {}).get(c.name, []))
             for c in toy_set()}
 

@@ -14,6 +14,7 @@ from services.runtime.service import make_host
 from services.runtime.zenoh_session import (
     LivelinessWatcher,
     ZenohOptions,
+    any_port_endpoint,
     free_tcp_endpoint,
     open_session,
 )
@@ -27,7 +28,7 @@ def test_invalid_payload_counted_core_untouched() -> None:
     ep = free_tcp_endpoint()
     core = ToyRobot(period_ns=10**12)  # its timer stays out of the way
     with open_session(ZenohOptions(listen=(ep,))) as hs, \
-            open_session(ZenohOptions(connect=(ep,), listen=(free_tcp_endpoint(),))) as ps:
+            open_session(ZenohOptions(connect=(ep,), listen=(any_port_endpoint(),))) as ps:
         rec = Recorder(ps, rig)
         host = make_host(core, hs, HostOptions(rig=rig, runtime="realtime"))
         th = threading.Thread(target=host.run)
@@ -73,7 +74,7 @@ def test_realtime_smoke_reports_period_stats() -> None:
     cmds = {c.name: host_command("tests.support.toycores:make",
                                  {"service": c.name, **toy_kwargs(c.name, 8, 50)}, rig,
                                  "realtime",
-                                 ZenohOptions(connect=(ep,), listen=(free_tcp_endpoint(),)),
+                                 ZenohOptions(connect=(ep,), listen=(any_port_endpoint(),)),
                                  ["--t0-ns", str(t0), "--until-ns", str(until)])
             for c in toy_set()}
     with open_session(ZenohOptions(listen=(ep,))) as s:

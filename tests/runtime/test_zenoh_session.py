@@ -15,6 +15,7 @@ from services.runtime.zenoh_session import (
     LivelinessWatcher,
     ZenohOptions,
     announce,
+    any_port_endpoint,
     free_tcp_endpoint,
     from_env,
     open_session,
@@ -94,10 +95,40 @@ def test_liveliness_appear_and_disappear() -> None:
             gone.set()
 
     with open_session(ZenohOptions(listen=(ep,))) as a, \
-            open_session(ZenohOptions(connect=(ep,), listen=(free_tcp_endpoint(),))) as b, \
+            open_session(ZenohOptions(connect=(ep,), listen=(any_port_endpoint(),))) as b, \
             LivelinessWatcher(a, "lv", on_change) as w:
         with announce(b, "lv", "ft_sensor"):
             assert w.wait_for(["ft_sensor"], 10.0)
             assert w.alive() == {"ft_sensor"}
         assert gone.wait(10.0)
     assert changes == [("ft_sensor", True), ("ft_sensor", False)]
+
+
+def test_free_tcp_endpoint_never_repeats_a_port() -> None:
+    # bind(0) hands a just-released port out again now and then (28 of 20,000
+    # groups of 5 calls, measured); two hosts told to listen on one port make the
+    # second exit with "Address already in use" while the master waits for it
+    # (issue 18: "participants ['controller'] not alive within 30.0 s").
+    eps = [free_tcp_endpoint() for _ in range(3000)]
+    assert len(set(eps)) == len(eps)
+
+
+def test_two_port_zero_listeners_reach_each_other_through_the_hub() -> None:
+    """Listeners on port 0 bind atomically (no port to clash over); gossip from the
+    hub tells the peers each other's bound port, so they still connect directly."""
+    ep = free_tcp_endpoint()
+    got = threading.Event()
+    with open_session(ZenohOptions(listen=(ep,))) as hub, \
+            open_session(ZenohOptions(connect=(ep,), listen=(any_port_endpoint(),))) as b, \
+            open_session(ZenohOptions(connect=(ep,), listen=(any_port_endpoint(),))) as c:
+        sub = c.declare_subscriber("t/port0", lambda _s: got.set())
+        hub_zid = str(hub.info.zid())
+        for _ in range(100):
+            b.put("t/port0", b"x")
+            peers_b = {str(z) for z in b.info.peers_zid()}
+            if got.is_set() and str(c.info.zid()) in peers_b and hub_zid in peers_b:
+                break
+            got.wait(0.05)
+        assert got.is_set()
+        assert str(c.info.zid()) in {str(z) for z in b.info.peers_zid()}  # a direct link
+        sub.undeclare()

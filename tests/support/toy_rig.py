@@ -10,7 +10,12 @@ from dataclasses import dataclass
 from protocol import Message
 from services.runtime import ClockMaster, HostOptions, LockstepSummary, local_hosts, spec_of
 from services.runtime.inprocess import run_inprocess
-from services.runtime.zenoh_session import ZenohOptions, free_tcp_endpoint, open_session
+from services.runtime.zenoh_session import (
+    ZenohOptions,
+    any_port_endpoint,
+    free_tcp_endpoint,
+    open_session,
+)
 from tests.support.harness import Recorder, host_command, start_hosts
 from tests.support.toycores import MS, toy_set
 
@@ -64,7 +69,7 @@ def run_lockstep_rig(rig: str, robot_ms: int, sensor_ms: int, until_ns: int,
                                  {"service": c.name,
                                   **toy_kwargs(c.name, robot_ms, sensor_ms, passive)},
                                  rig, "lockstep",
-                                 ZenohOptions(connect=(ep,), listen=(free_tcp_endpoint(),)))
+                                 ZenohOptions(connect=(ep,), listen=(any_port_endpoint(),)))
             for c in remote}
     with open_session(ZenohOptions(listen=(ep,))) as s:
         rec = Recorder(s, rig)
