@@ -184,22 +184,43 @@ def no_interrupts() -> Iterator[None]:
 _ABORT: Any = None
 
 
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def _ignore_stop_signals() -> None:
+    for s in _STOP_SIGNALS:
+        signal.signal(s, signal.SIG_IGN)
+
+
 def _worker_init(abort: Any) -> None:
     global _ABORT
     _ABORT = abort
-    # Idle, a worker ignores SIGINT (a terminal's Ctrl-C, or interrupt()): dying in
-    # the pool's queue would break the pool and get the busy workers SIGTERMed.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Idle, a worker ignores SIGINT and SIGTERM (a terminal's Ctrl-C, interrupt(),
+    # or `timeout`, which signals the launcher's whole process group): dying in the
+    # pool's queue would break the pool and get the busy workers SIGTERMed.
+    _ignore_stop_signals()
+
+
+def _interrupt_run(signum: int, frame: object) -> None:
+    # Once: the launcher's interrupt() may follow a group-wide SIGTERM, and a second
+    # KeyboardInterrupt would cut the clean-up (stopping this run's children) short.
+    _ignore_stop_signals()
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def _run_task(fn: Callable[..., T], args: tuple[Any, ...], kwargs: dict[str, Any]) -> T:
-    if _ABORT is not None and _ABORT.is_set():
-        raise InterruptedError("the pool was interrupted before this run started")
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    # A busy worker turns SIGINT and SIGTERM into KeyboardInterrupt, which is how
+    # run_scenario stops its children: SIGTERM's default (die at once) would leave
+    # them running in their own sessions. Handlers first, then the flag: an
+    # interrupt() between the two is not lost.
+    for s in _STOP_SIGNALS:
+        signal.signal(s, _interrupt_run)
     try:
+        if _ABORT is not None and _ABORT.is_set():
+            raise InterruptedError("the pool was interrupted before this run started")
         return fn(*args, **kwargs)
     finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        _ignore_stop_signals()
 
 
 class InterruptiblePool:

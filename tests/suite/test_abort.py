@@ -33,7 +33,9 @@ def test_failed_baseline_aborts_before_any_bisection(tmp_path: Path) -> None:
     n_sweeps = sum(len(v) for v in QUICK_GRID.sweeps.values()) + 1
     assert len(calls) <= n_sweeps + len(QUICK_GRID.map_periods_ms) * len(
         QUICK_GRID.map_latencies_ms)
-    assert lines[0].startswith("[1/") and "baseline: run failed: controller exited" in lines[0]
+    # The plan is said up front, and the count is out of it.
+    assert lines[0].startswith("14 runs planned")
+    assert lines[1].startswith("[1/14] baseline: run failed: controller exited")
 
 
 @pytest.mark.integration

@@ -1,68 +1,151 @@
-"""Bisection for a critical value: the boundary of a monotone stable/unstable predicate.
+"""Bisection for critical values: where a stable/unstable predicate flips, either way.
 
-The suite asks "up to which sensor-link latency (or sensor period) does this
-controller stay stable?". Stability is assumed monotone in the parameter
-(stable below the critical value, unstable above), which is what the notes'
-1-D analysis shows for latency and sample period; a non-monotone result is
-not hidden: every probed point is returned, so a report can show it.
+The suite asks "over which sensor-link latencies (or sensor periods) does this
+controller stay stable?". The stable region need not lie below the boundary:
+the UR5 NVTS loop is unstable at *short* sensor periods (1-8 ms) and stable from
+16 ms on, and a region can be a band (unstable at both ends). So nothing is
+assumed about the direction:
 
-Resolution: bisection stops when the bracket ``[stable, unstable]`` is at
-most ``resolution`` wide, or after ``max_iter`` probes inside the bracket,
-whichever comes first; values are snapped to a grid of ``quantum`` (the
-physics step: a 1 ms step cannot resolve a 0.3 ms latency difference).
+1. scan: probe both ends and the ``seeds`` inside the range (the suite passes its
+   sweep points, which have run already and so cost nothing);
+2. every neighbouring pair of scanned values with different verdicts brackets a
+   boundary; each bracket is bisected on its own;
+3. the result names the stable side (:attr:`BisectResult.stable_side`: ``below``,
+   ``above``, ``band``, ``none``, ``all``, or ``mixed`` for more than two
+   boundaries) and every boundary as ``(stable value, unstable value)``.
+
+A stable band narrower than the scan's spacing between two unstable seeds is not
+found; every probed point is returned, so a report can show what was tried.
+
+Resolution: a bracket is bisected until at most ``resolution`` wide, or after
+``max_iter`` probes inside it, whichever comes first; values are snapped to a
+grid of ``quantum`` (the physics step: a 1 ms step cannot resolve a 0.3 ms
+latency difference).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
-__all__ = ["BisectResult", "bisect_critical"]
+__all__ = ["BisectResult", "Boundary", "bisect_critical"]
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """One flip of the predicate: ``stable_at`` was stable, ``unstable_at`` was not,
+    and no probe lies between them. The stable side is where ``stable_at`` is."""
+
+    stable_at: float
+    unstable_at: float
+
+    @property
+    def stable_above(self) -> bool:
+        return self.stable_at > self.unstable_at
+
+    @property
+    def estimate(self) -> float:
+        """The boundary's estimate: the middle of the bracket."""
+        return (self.stable_at + self.unstable_at) / 2.0
+
+    @property
+    def width(self) -> float:
+        return abs(self.stable_at - self.unstable_at)
 
 
 @dataclass(frozen=True)
 class BisectResult:
-    """Where the predicate flips.
+    """Where the predicate flips over ``[lo, hi]``.
 
-    last_ok: the largest probed value found stable (None: even ``lo`` failed).
-    first_bad: the smallest probed value found unstable (None: even ``hi`` passed).
-    probes: every (value, ok) in probing order.
-    converged: the bracket is within ``resolution`` (or an end was out of range).
+    boundaries: in increasing order of value.
+    probes: every (value, ok) in probing order (seeds included).
+    converged: every bracket is within ``resolution`` (or the quantum).
     """
 
     lo: float
     hi: float
     resolution: float
-    last_ok: float | None
-    first_bad: float | None
+    boundaries: tuple[Boundary, ...] = ()
     probes: tuple[tuple[float, bool], ...] = field(default_factory=tuple)
     converged: bool = False
 
     @property
-    def critical(self) -> float | None:
-        """Estimate of the critical value: the first unstable value probed.
+    def stable_side(self) -> str:
+        """``below`` / ``above`` (one boundary), ``band`` (stable between two),
+        ``none`` / ``all`` (no boundary), ``mixed`` (more than two boundaries)."""
+        b = self.boundaries
+        if not b:
+            return "all" if any(ok for _, ok in self.probes) else "none"
+        if len(b) == 1:
+            return "above" if b[0].stable_above else "below"
+        if len(b) == 2 and b[0].stable_above and not b[1].stable_above:
+            return "band"
+        return "mixed"
 
-        None when the whole range is stable (the critical value is above ``hi``)
-        or the low end already fails (below ``lo``); see :attr:`bound`.
-        """
-        if self.last_ok is None or self.first_bad is None:
-            return None
-        return self.first_bad
+    @property
+    def last_ok(self) -> float | None:
+        """Stable below one boundary: its last stable value (``hi`` when all stable)."""
+        side = self.stable_side
+        if side == "below":
+            return self.boundaries[0].stable_at
+        return self.hi if side == "all" else None
+
+    @property
+    def first_bad(self) -> float | None:
+        """Stable below one boundary: its first unstable value (``lo`` when none stable)."""
+        side = self.stable_side
+        if side == "below":
+            return self.boundaries[0].unstable_at
+        return self.lo if side == "none" else None
+
+    @property
+    def critical(self) -> float | None:
+        """The critical value where there is exactly one boundary: its first
+        unstable value when stable below, its first stable value when stable above."""
+        side = self.stable_side
+        if side == "below":
+            return self.boundaries[0].unstable_at
+        if side == "above":
+            return self.boundaries[0].stable_at
+        return None
 
     @property
     def bound(self) -> str:
         """Human-readable statement of the result (no unit)."""
         return self.stated()
 
-    def stated(self, unit: str = "") -> str:
-        """The result with ``unit`` after the numbers: ``> 500 ms (stable over ...)``."""
+    def stated(self, unit: str = "", what: str = "values") -> str:
+        """The result in words, e.g. ``stable for sensor periods >= ~12 ms (8 ms
+        unstable, 16 ms stable)``; ``what`` names the parameter in the plural."""
         u = f" {unit}" if unit else ""
-        if self.last_ok is None:
-            return f"< {self.lo:g}{u} (unstable at the lowest value)"
-        if self.first_bad is None:
-            return f"> {self.hi:g}{u} (stable over the whole range)"
-        return f"in ({self.last_ok:g}, {self.first_bad:g}]{u}"
+
+        def v(x: float) -> str:
+            return f"{x:g}{u}"
+
+        def est(b: Boundary) -> str:
+            return f"~{b.estimate:.3g}{u}"
+
+        def brk(b: Boundary) -> str:
+            return f"{v(b.stable_at)} stable, {v(b.unstable_at)} unstable"
+
+        side, bs = self.stable_side, self.boundaries
+        if side == "all":
+            return f"stable for all {what} in [{v(self.lo)}, {v(self.hi)}]"
+        if side == "none":
+            return (f"unstable for all {what} in [{v(self.lo)}, {v(self.hi)}] "
+                    "(no stable value found)")
+        if side == "below":
+            return f"stable for {what} <= {est(bs[0])} ({brk(bs[0])})"
+        if side == "above":
+            return f"stable for {what} >= {est(bs[0])} ({brk(bs[0])})"
+        if side == "band":
+            return (f"stable for {what} between {est(bs[0])} and {est(bs[1])} "
+                    f"({brk(bs[0])}; {brk(bs[1])})")
+        flips = "; ".join(f"{'stable above' if b.stable_above else 'stable below'} "
+                          f"{est(b)}" for b in bs)
+        return f"not monotone: {len(bs)} boundaries ({flips})"
 
 
 def _snap(x: float, quantum: float) -> float:
@@ -78,13 +161,14 @@ def bisect_critical(
     max_iter: int = 12,
     quantum: float = 0.0,
     geometric: bool = False,
+    seeds: Iterable[float] = (),
 ) -> BisectResult:
-    """Find where ``ok`` (True = stable) turns False between ``lo`` and ``hi``.
+    """Find every value between ``lo`` and ``hi`` where ``ok`` (True = stable) flips.
 
-    Probes ``lo`` and ``hi`` first (two calls), then at most ``max_iter``
-    midpoints. ``geometric`` bisects in log space (for ranges like 1-500 ms
-    where the relative resolution matters more at the low end); the stop
-    condition stays the absolute ``resolution``.
+    Probes ``lo``, ``hi`` and the ``seeds`` within (lo, hi) first, then at most
+    ``max_iter`` midpoints per bracket. ``geometric`` bisects in log space (for
+    ranges like 1-500 ms where the relative resolution matters more at the low
+    end); the stop condition stays the absolute ``resolution``.
     """
     if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
         raise ValueError(f"need finite lo < hi, got {lo}, {hi}")
@@ -101,21 +185,25 @@ def bisect_critical(
         probes.append((x, r))
         return r
 
-    if not probe(lo):
-        return BisectResult(lo, hi, resolution, None, lo, tuple(probes), True)
-    if probe(hi):
-        return BisectResult(lo, hi, resolution, hi, None, tuple(probes), True)
-    a, b = lo, hi  # invariant: ok(a), not ok(b)
-    for _ in range(max_iter):
-        if b - a <= resolution:
-            break
-        m = math.sqrt(a * b) if geometric else (a + b) / 2.0
-        m = _snap(m, quantum)
-        if not a < m < b:
-            break  # the quantum cannot split the bracket further
-        if probe(m):
-            a = m
-        else:
-            b = m
-    converged = b - a <= resolution or (quantum > 0 and b - a <= quantum + 1e-12)
-    return BisectResult(lo, hi, resolution, a, b, tuple(probes), converged)
+    scan = sorted({lo, hi, *(float(s) for s in seeds if lo < float(s) < hi)})
+    seen = [(x, probe(x)) for x in scan]
+    boundaries: list[Boundary] = []
+    converged = True
+    for (xa, oka), (xb, okb) in itertools.pairwise(seen):
+        if oka == okb:
+            continue
+        a, b = xa, xb  # invariant: ok(a) == oka, ok(b) == okb
+        for _ in range(max_iter):
+            if b - a <= resolution:
+                break
+            m = _snap(math.sqrt(a * b) if geometric else (a + b) / 2.0, quantum)
+            if not a < m < b:
+                break  # the quantum cannot split the bracket further
+            if probe(m) == oka:
+                a = m
+            else:
+                b = m
+        converged = converged and (b - a <= resolution
+                                   or (quantum > 0 and b - a <= quantum + 1e-12))
+        boundaries.append(Boundary(a, b) if oka else Boundary(b, a))
+    return BisectResult(lo, hi, resolution, tuple(boundaries), tuple(probes), converged)

@@ -10,8 +10,13 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from services.apps.suite.require import RequireError, parse_requirement
+
+if TYPE_CHECKING:
+    from services.apps.progress import LinePrinter
+    from services.apps.suite.suite import SuiteResult
 
 __all__ = ["EXIT_BAD_SPEC", "EXIT_FAILED", "check_controller_command", "default_runtime",
            "suite_command"]
@@ -29,8 +34,9 @@ def default_runtime(controller_cmd: str | None) -> str:
 
 
 def suite_command(args: argparse.Namespace) -> int:
+    from services.apps.progress import LinePrinter
     from services.apps.suite.report import write_report
-    from services.apps.suite.suite import SuiteAborted, run_suite
+    from services.apps.suite.suite import SuiteAborted, SuiteInterrupted, run_suite
     from services.apps.suite.sweeps import FULL_GRID, QUICK_GRID, Runner
     from services.config import ConfigError
 
@@ -48,33 +54,53 @@ def suite_command(args: argparse.Namespace) -> int:
     jobs = int(getattr(args, "jobs", None) or (2 if runtime == "inprocess" else 1))
     out = Path(args.out)
     grid = QUICK_GRID if args.quick else FULL_GRID
+    printer = LinePrinter(sys.stderr)
     try:
         runner = Runner(args.scenario, out, base_overrides=overrides, runtime=runtime,
                         controller_cmd=controller, duration_s=duration, jobs=jobs,
-                        progress=lambda line: print(line, file=sys.stderr, flush=True))
+                        progress=printer, notify=printer.message)
     except ConfigError as exc:
         print(f"forcehil suite: error: {exc}", file=sys.stderr)
         return EXIT_BAD_SPEC
     print(f"forcehil suite: {args.scenario} ({runtime}, {'quick' if args.quick else 'full'} "
           f"grid, {jobs} at a time) -> {out}", file=sys.stderr)
     try:
-        # An abort leaves the with-block by the exception, so the runs still in
-        # flight are interrupted rather than waited for.
+        # An abort or an interrupt leaves the with-block by the exception, so the
+        # runs still in flight are stopped (their children too) rather than waited for.
         with runner:
             result = run_suite(runner, grid, reqs)
     except SuiteAborted as exc:
+        printer.close()
         print(f"forcehil suite: error: {exc}", file=sys.stderr)
         return EXIT_FAILED
+    except SuiteInterrupted as exc:
+        _write_partial(exc.partial, out, printer)
+        raise  # forcehil's main reports the interrupt (exit 130 / 143)
+    printer.close()
     paths = write_report(result, out)
     cl, cp = result.critical_latency, result.critical_period
-    print(f"critical sensor-link latency: {cl.stated('ms') if cl else '-'}; "
-          f"critical sensor period: {cp.stated('ms') if cp else '-'}; {result.runs} runs")
+    print(f"critical sensor-link latency: "
+          f"{cl.stated('ms', 'sensor-link latencies') if cl else '-'}; "
+          f"critical sensor period: {cp.stated('ms', 'sensor periods') if cp else '-'}; "
+          f"{result.runs} runs")
     for q in result.requirements:
         print(f"{'PASS' if q.passed else 'FAIL'} {q.requirement.text}")
         for f in q.failures:
             print(f"    {f}")
     print(f"wrote {paths['md']}, {paths['json']}")
     return 0 if result.passed else EXIT_FAILED
+
+
+def _write_partial(partial: SuiteResult, out: Path, printer: LinePrinter) -> None:
+    """Write the report of what finished before an interrupt, uninterruptible."""
+    from services.apps.suite.report import write_report
+    from services.launch.children import no_interrupts
+
+    printer.close()
+    with no_interrupts():
+        paths = write_report(partial, out)
+    print(f"forcehil suite: interrupted after {partial.finished_runs} of {partial.runs} runs; "
+          f"wrote the partial report {paths['md']}, {paths['json']}", file=sys.stderr)
 
 
 def check_controller_command(args: argparse.Namespace) -> int:

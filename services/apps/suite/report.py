@@ -24,9 +24,13 @@ __all__ = ["plot_latency", "plot_stability_map", "suite_to_dict", "write_report"
 def _bisect_dict(b: BisectResult | None) -> dict[str, Any] | None:
     if b is None:
         return None
-    return {"lo": b.lo, "hi": b.hi, "resolution": b.resolution, "last_stable": b.last_ok,
-            "first_unstable": b.first_bad, "critical": b.critical, "bound": b.bound,
-            "converged": b.converged, "probes": [[x, ok] for x, ok in b.probes]}
+    return {"lo": b.lo, "hi": b.hi, "resolution": b.resolution, "stable_side": b.stable_side,
+            "boundaries": [{"stable_at": x.stable_at, "unstable_at": x.unstable_at,
+                            "estimate": x.estimate, "stable_above": x.stable_above}
+                           for x in b.boundaries],
+            "last_stable": b.last_ok, "first_unstable": b.first_bad, "critical": b.critical,
+            "bound": b.bound, "converged": b.converged,
+            "probes": [[x, ok] for x, ok in b.probes]}
 
 
 def _clean(x: Any) -> Any:
@@ -47,8 +51,9 @@ def suite_to_dict(r: SuiteResult, criterion: StabilityCriterion = DEFAULT_CRITER
     d = {
         "scenario": r.scenario, "runtime": r.runtime, "controller": r.controller,
         "info": r.info, "criterion": asdict(criterion), "runs": r.runs, "wall_s": r.wall_s,
-        "passed": r.passed,
-        "baseline": r.baseline.to_dict(),
+        "partial": r.partial, "finished_runs": r.finished_runs,
+        "passed": None if r.partial else r.passed,
+        "baseline": r.baseline.to_dict() if r.baseline is not None else None,
         "sweeps": {a: [{"value": x, "unit": AXIS_SPECS[a].unit, **p.to_dict()} for x, p in pts]
                    for a, pts in r.sweeps.items()},
         "stability_map": [{"period_ms": p, "latency_ms": lat, **pt.to_dict()}
@@ -78,20 +83,32 @@ _HEAD = ("| value | verdict | mean N | std N | max N | peak N | settle s | stops
          "|---|---|---|---|---|---|---|---|---|")
 
 
+#: How the critical values name their parameter (plural, for "stable for ... >= ~12 ms").
+CRITICAL_WHAT = {"critical sensor-link latency": "sensor-link latencies",
+                 "critical sensor period": "sensor periods"}
+
+
 def _crit_line(name: str, b: BisectResult | None, unit: str) -> str:
     if b is None:
         return f"- {name}: not searched"
     conv = "" if b.converged else " (not converged within the iteration bound)"
-    return (f"- {name}: {b.stated(unit)} — bisection over [{b.lo:g}, {b.hi:g}] {unit}, "
-            f"resolution {b.resolution:g} {unit}, {len(b.probes)} runs{conv}")
+    return (f"- {name}: {b.stated(unit, CRITICAL_WHAT.get(name, 'values'))} — scan of the "
+            f"sweep points and bisection over [{b.lo:g}, {b.hi:g}] {unit}, "
+            f"resolution {b.resolution:g} {unit}, {len(b.probes)} points probed (sweep points "
+            f"included){conv}")
 
 
 def suite_markdown(r: SuiteResult, criterion: StabilityCriterion = DEFAULT_CRITERION) -> str:
     c = criterion
     i = r.info
+    partial = [
+        f"**PARTIAL: the suite was interrupted.** {r.finished_runs} of {r.runs} runs had "
+        "finished; only those are below, the requirements were not checked, and a "
+        "bisection that had not ended is missing.", ""] if r.partial else []
     lines = [
-        f"# forcehil suite: {r.scenario}",
+        f"# forcehil suite: {r.scenario}" + (" (partial)" if r.partial else ""),
         "",
+        *partial,
         f"Controller: `{r.controller}`; runtime `{r.runtime}`; {r.runs} runs in "
         f"{r.wall_s:.0f} s.",
         f"Rig: robot {i.get('robot')}, plant {i.get('plant')}, k_e {i.get('k_e_N_per_m'):g} N/m, "
@@ -120,7 +137,9 @@ def suite_markdown(r: SuiteResult, criterion: StabilityCriterion = DEFAULT_CRITE
             lines.append(f"- {mark} `{q.requirement.text}` ({q.checked} points)")
             lines += [f"  - {f}" for f in q.failures]
         lines.append("")
-    lines += ["## Baseline", "", _HEAD, _row("scenario as is", r.baseline), ""]
+    lines += ["## Baseline", "", _HEAD,
+              _row("scenario as is", r.baseline) if r.baseline is not None
+              else "| scenario as is | not finished | | | | | | | |", ""]
     for axis, pts in r.sweeps.items():
         spec = AXIS_SPECS[axis]
         lines += [f"## {axis} ({spec.what}, {spec.unit})", "", _HEAD]
@@ -175,9 +194,11 @@ def plot_latency(r: SuiteResult, path: Path) -> Path | None:
     bad = [(x, (p.verdict.get("peak_force_N") or F_d) - F_d) for x, p in pts if not p.stable]
     if bad:
         ax.plot([b[0] for b in bad], [b[1] for b in bad], "rx", ms=12, mew=2, label="unstable")
-    if r.critical_latency is not None and r.critical_latency.critical is not None:
-        ax.axvline(r.critical_latency.critical, color="r", ls="--", lw=1,
-                   label=f"critical {r.critical_latency.critical:g} ms")
+    if r.critical_latency is not None:
+        for bd in r.critical_latency.boundaries:
+            side = "above" if bd.stable_above else "below"
+            ax.axvline(bd.estimate, color="r", ls="--", lw=1,
+                       label=f"boundary ~{bd.estimate:.3g} ms (stable {side})")
     ax.set_xscale("log")
     ax.set_xlabel("sensor-link latency (ms)")
     ax.set_ylabel("force deviation (N)")

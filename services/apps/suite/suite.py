@@ -20,7 +20,7 @@ from services.apps.suite.bisect import BisectResult, bisect_critical
 from services.apps.suite.require import Requirement, RequirementResult, check_requirement
 from services.apps.suite.sweeps import AXIS_SPECS, Grid, PointResult, Runner, axis_overrides
 
-__all__ = ["SuiteAborted", "SuiteResult", "run_suite"]
+__all__ = ["SuiteAborted", "SuiteInterrupted", "SuiteResult", "run_suite"]
 
 
 @dataclass
@@ -37,7 +37,7 @@ class SuiteResult:
     runtime: str
     controller: str
     grid: Grid
-    baseline: PointResult
+    baseline: PointResult | None
     sweeps: dict[str, list[tuple[float, PointResult]]] = field(default_factory=dict)
     stability_map: dict[tuple[float, float], PointResult] = field(default_factory=dict)
     critical_latency: BisectResult | None = None
@@ -45,6 +45,9 @@ class SuiteResult:
     requirements: list[RequirementResult] = field(default_factory=list)
     runs: int = 0
     wall_s: float = 0.0
+    #: Interrupted: only the runs that had finished (requirements are not checked).
+    partial: bool = False
+    finished_runs: int = 0
     info: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -53,17 +56,123 @@ class SuiteResult:
 
 
 def _bisect(runner: Runner, axis: str, lo: float, hi: float, resolution: float,
-            max_iter: int) -> BisectResult:
+            max_iter: int, seeds: Sequence[float] = ()) -> BisectResult:
+    """Bisect ``axis`` over [lo, hi]; ``seeds`` (the sweep's points: already run, so
+    free) let the scan find a boundary in either direction, or a stable band."""
     def ok(x: float) -> bool:
         return runner.run(f"bisect_{axis}={x:g}",
-                          axis_overrides(axis, x, step_ms=runner.step_ms)).stable
+                          axis_overrides(axis, x, step_ms=runner.step_ms),
+                          why="bisection run").stable
 
     return bisect_critical(ok, lo, hi, resolution=resolution, max_iter=max_iter,
-                           quantum=runner.step_ms, geometric=True)
+                           quantum=runner.step_ms, geometric=True, seeds=seeds)
 
 
 class SuiteAborted(RuntimeError):
     """The suite cannot give a result (its baseline run did not complete)."""
+
+
+class SuiteInterrupted(KeyboardInterrupt):
+    """The suite was interrupted (Ctrl-C, SIGTERM); ``partial`` holds what finished.
+
+    A KeyboardInterrupt, so everything that stops children on one still does."""
+
+    def __init__(self, partial: SuiteResult, why: str = "") -> None:
+        super().__init__(why or "interrupted")
+        self.partial = partial
+
+
+@dataclass
+class _Plan:
+    """The futures of one suite, so a partial result can be built from them."""
+
+    runner: Runner
+    grid: Grid
+    base: Future[PointResult]
+    sweeps: dict[str, list[tuple[float, Future[PointResult]]]] = field(default_factory=dict)
+    map: dict[tuple[float, float], Future[PointResult]] = field(default_factory=dict)
+    crit: dict[str, BisectResult] = field(default_factory=dict)
+
+
+def _planned_overrides(grid: Grid, axes: Sequence[str], stability_map: bool, step: float
+                       ) -> list[tuple[str, list[str]]]:
+    """(label, overrides) of every grid run, baseline first."""
+    out: list[tuple[str, list[str]]] = [("baseline", [])]
+    for axis in axes:
+        if axis not in AXIS_SPECS:
+            raise ValueError(f"unknown axis {axis!r}")
+        out += [(f"{axis}={x:g}", axis_overrides(axis, float(x), step_ms=step))
+                for x in grid.sweeps.get(axis, ())]
+    if stability_map:
+        for p in grid.map_periods_ms:
+            for lat in grid.map_latencies_ms:
+                out.append((f"map_p{p:g}_l{lat:g}",
+                            [*axis_overrides("period.sensor", p, step_ms=step),
+                             *axis_overrides("latency.sensor", lat, step_ms=step)]))
+    return out
+
+
+def _done(f: Future[PointResult]) -> PointResult | None:
+    if not f.done() or f.cancelled() or f.exception() is not None:
+        return None
+    return f.result()
+
+
+def _collect(plan: _Plan, requirements: Sequence[Requirement], t0: float, *,
+             partial: bool) -> SuiteResult:
+    """The result of ``plan``: everything (or, partial, whatever has finished)."""
+    runner = plan.runner
+    get = _done if partial else (lambda f: f.result())
+    result = SuiteResult(
+        scenario=runner.scenario, runtime=runner.runtime,
+        controller=runner.controller_cmd or f"built-in {runner.base.controller.type}",
+        grid=plan.grid, baseline=get(plan.base),
+        sweeps={a: [(x, p) for x, f in fs if (p := get(f)) is not None]
+                for a, fs in plan.sweeps.items()},
+        stability_map={k: p for k, f in plan.map.items() if (p := get(f)) is not None},
+        critical_latency=plan.crit.get("latency.sensor"),
+        critical_period=plan.crit.get("period.sensor"),
+        partial=partial,
+    )
+    if not partial:  # a partial suite has not run every point a requirement covers
+        for req in requirements:
+            pts = [(x, p.verdict) for x, p in result.sweeps.get(req.axis, [])]
+            result.requirements.append(check_requirement(req, pts))
+    result.runs = runner.runs
+    result.finished_runs = runner.progress_count.done
+    result.wall_s = time.monotonic() - t0
+    b = runner.base
+    result.info = {
+        "robot": b.robot.name, "plant": b.plant, "k_e_N_per_m": b.environment.material.k_e_N_per_m,
+        "T_R_s": b.robot.server.T_R_s, "sensor_period_ms": b.robot.sensor.period_ms,
+        "robot_period_ms": b.robot.server.period_ms, "F_d_N": b.desired_force_N,
+        "duration_s": b.duration_s, "steady_from_s": b.steady_from_s, "seed": b.seed,
+        "base_overrides": list(runner.base_overrides),
+    }
+    return result
+
+
+def _bisect_both(plan: _Plan) -> None:
+    """The two bisections, concurrently (each waits on its own runs)."""
+    runner, grid = plan.runner, plan.grid
+    jobs = [("latency.sensor", *grid.latency_range_ms, grid.latency_resolution_ms),
+            ("period.sensor", *grid.period_range_ms, grid.period_resolution_ms)]
+    errors: list[BaseException] = []
+
+    def work(axis: str, lo: float, hi: float, res: float) -> None:
+        try:
+            plan.crit[axis] = _bisect(runner, axis, lo, hi, res, grid.max_bisect_iter,
+                                      grid.sweeps.get(axis, ()))
+        except BaseException as exc:  # re-raised in the caller's thread
+            errors.append(exc)
+
+    threads = [threading.Thread(target=work, args=j, daemon=True) for j in jobs]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    if errors:
+        raise errors[0]
 
 
 def run_suite(
@@ -75,9 +184,11 @@ def run_suite(
     stability_map: bool = True,
     axes: Sequence[str] | None = None,
 ) -> SuiteResult:
-    """Run the suite on ``runner``'s scenario. ``axes`` limits the 1-D sweeps."""
-    # Long: plans every sweep and bisection up front and runs them in one pool;
-    # the phases share the pool and the results.
+    """Run the suite on ``runner``'s scenario. ``axes`` limits the 1-D sweeps.
+
+    Raises :class:`SuiteAborted` when the baseline cannot run, and
+    :class:`SuiteInterrupted` (with the partial result) on a KeyboardInterrupt.
+    """
     t0 = time.monotonic()
     extra: dict[str, list[float]] = {}
     for req in requirements:
@@ -89,70 +200,34 @@ def run_suite(
     for req in requirements:
         if req.axis not in chosen:
             chosen.append(req.axis)
-    step = runner.step_ms
-
-    base_f = runner.submit("baseline", [])
-    sweep_f: dict[str, list[tuple[float, Future[PointResult]]]] = {}
+    planned = _planned_overrides(grid, chosen, stability_map, runner.step_ms)
+    n = runner.plan([ov for _, ov in planned])
+    runner.note(f"{n} runs planned" + (
+        f"; the two bisections add what the grid has not run (up to {grid.max_bisect_iter} "
+        "per boundary, plus the range ends)" if bisect else ""))
+    futs = [runner.submit(label, ov) for label, ov in planned]
+    plan = _Plan(runner, grid, futs[0])
+    i = 1
     for axis in chosen:
-        if axis not in AXIS_SPECS:
-            raise ValueError(f"unknown axis {axis!r}")
-        sweep_f[axis] = [(float(x), runner.submit(f"{axis}={x:g}",
-                                                 axis_overrides(axis, float(x), step_ms=step)))
-                         for x in grid.sweeps.get(axis, ())]
-    map_f: dict[tuple[float, float], Future[PointResult]] = {}
+        k = len(grid.sweeps.get(axis, ()))
+        plan.sweeps[axis] = [(float(x), f) for x, f in zip(grid.sweeps.get(axis, ()),
+                                                            futs[i:i + k], strict=True)]
+        i += k
     if stability_map:
-        for p in grid.map_periods_ms:
-            for lat in grid.map_latencies_ms:
-                ov = [*axis_overrides("period.sensor", p, step_ms=step),
-                      *axis_overrides("latency.sensor", lat, step_ms=step)]
-                map_f[(float(p), float(lat))] = runner.submit(f"map_p{p:g}_l{lat:g}", ov)
-
-    # A baseline that cannot run (a controller that crashes, a missing program)
-    # means every other point fails the same way: stop here, with its error.
-    base = base_f.result()
-    if base.error is not None:
-        raise SuiteAborted(f"the baseline run failed, so the suite stopped: {base.error}")
-
-    crit: dict[str, BisectResult] = {}
-    errors: list[BaseException] = []
-    if bisect:
-        jobs = [("latency.sensor", *grid.latency_range_ms, grid.latency_resolution_ms),
-                ("period.sensor", *grid.period_range_ms, grid.period_resolution_ms)]
-
-        def work(axis: str, lo: float, hi: float, res: float) -> None:
-            try:
-                crit[axis] = _bisect(runner, axis, lo, hi, res, grid.max_bisect_iter)
-            except BaseException as exc:  # re-raised in the caller's thread
-                errors.append(exc)
-
-        threads = [threading.Thread(target=work, args=j, daemon=True) for j in jobs]
-        for th in threads:
-            th.start()
-        for th in threads:
-            th.join()
-        if errors:
-            raise errors[0]
-
-    result = SuiteResult(
-        scenario=runner.scenario, runtime=runner.runtime,
-        controller=runner.controller_cmd or f"built-in {runner.base.controller.type}",
-        grid=grid, baseline=base_f.result(),
-        sweeps={a: [(x, f.result()) for x, f in fs] for a, fs in sweep_f.items()},
-        stability_map={k: f.result() for k, f in map_f.items()},
-        critical_latency=crit.get("latency.sensor"),
-        critical_period=crit.get("period.sensor"),
-    )
-    for req in requirements:
-        pts = [(x, p.verdict) for x, p in result.sweeps.get(req.axis, [])]
-        result.requirements.append(check_requirement(req, pts))
-    result.runs = runner.runs
-    result.wall_s = time.monotonic() - t0
-    b = runner.base
-    result.info = {
-        "robot": b.robot.name, "plant": b.plant, "k_e_N_per_m": b.environment.material.k_e_N_per_m,
-        "T_R_s": b.robot.server.T_R_s, "sensor_period_ms": b.robot.sensor.period_ms,
-        "robot_period_ms": b.robot.server.period_ms, "F_d_N": b.desired_force_N,
-        "duration_s": b.duration_s, "steady_from_s": b.steady_from_s, "seed": b.seed,
-        "base_overrides": list(runner.base_overrides),
-    }
-    return result
+        cells = [(float(p), float(lat)) for p in grid.map_periods_ms
+                 for lat in grid.map_latencies_ms]
+        plan.map = dict(zip(cells, futs[i:], strict=True))
+    try:
+        # A baseline that cannot run (a controller that crashes, a missing program)
+        # means every other point fails the same way: stop here, with its error.
+        base = plan.base.result()
+        if base.error is not None:
+            raise SuiteAborted(f"the baseline run failed, so the suite stopped: {base.error}")
+        if bisect:
+            _bisect_both(plan)
+        for f in futs:
+            f.result()
+    except KeyboardInterrupt as exc:
+        raise SuiteInterrupted(_collect(plan, requirements, t0, partial=True),
+                               str(exc)) from exc
+    return _collect(plan, requirements, t0, partial=False)

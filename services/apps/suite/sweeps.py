@@ -23,6 +23,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from services.apps.progress import Progress
 from services.apps.suite.criterion import DEFAULT_CRITERION, StabilityCriterion
 from services.launch.children import InterruptiblePool
 
@@ -296,6 +297,7 @@ class Runner:
         max_runs: int = 400,
         run_fn: Callable[..., PointResult] = run_point,
         progress: Callable[[str], None] | None = None,
+        notify: Callable[[str], None] | None = None,
     ) -> None:
         from services.config.scenario import dump_scenario, load_scenario
 
@@ -313,7 +315,11 @@ class Runner:
         self.max_runs = max_runs
         #: Called with one line per finished run (the CLI prints it to stderr).
         self.progress = progress
-        self.done = 0
+        #: Called with a note of its own (the plan); default: ``progress``.
+        self.notify = notify
+        #: Finished runs out of the planned total (:meth:`plan`), and the ETA.
+        self.progress_count = Progress()
+        self._planned: set[str] | None = None
         self._run_fn = run_fn
         self._load = load_scenario
         self._dump = dump_scenario
@@ -348,8 +354,32 @@ class Runner:
                        duration_s=self.duration_s)
         return hashlib.sha256(self._dump(s).encode()).hexdigest()[:12]
 
-    def submit(self, label: str, overrides: Sequence[str]) -> Future[PointResult]:
-        """Start (or reuse) the run of ``overrides``; validates them first (ConfigError)."""
+    @property
+    def done(self) -> int:
+        """Runs finished so far."""
+        return self.progress_count.done
+
+    def plan(self, overrides: Sequence[Sequence[str]]) -> int:
+        """Announce the runs to come: the progress total is their distinct count, and a
+        later :meth:`submit` of anything else is counted (and said) as an extra run."""
+        keys = {self.key(ov) for ov in overrides}
+        with self._lock:
+            self._planned = keys | set(self._futures)
+            self.progress_count.total = len(self._planned)
+        return len(self._planned)
+
+    def note(self, text: str) -> None:
+        """A line of its own to whoever watches (the CLI: stderr)."""
+        out = self.notify or self.progress
+        if out is not None:
+            out(text)
+
+    def submit(self, label: str, overrides: Sequence[str], *, why: str = "extra run"
+               ) -> Future[PointResult]:
+        """Start (or reuse) the run of ``overrides``; validates them first (ConfigError).
+
+        A run outside :meth:`plan` grows the progress total by one, said on the
+        next progress line as ``(+1 <why>: N in all)``."""
         k = self.key(overrides)
         with self._lock:
             fut = self._futures.get(k)
@@ -359,6 +389,10 @@ class Runner:
                 raise RuntimeError(f"the suite would exceed max_runs={self.max_runs} runs")
             self.runs += 1
             n = self.runs
+            if self._planned is None:
+                self.progress_count.total += 1
+            elif k not in self._planned:
+                self.progress_count.add(1, why)
             placeholder: Future[PointResult] = Future()
             self._futures[k] = placeholder
         out = self.out_dir / "runs" / f"{n:03d}_{_slug(label)}_{k[:6]}"
@@ -392,18 +426,16 @@ class Runner:
         return placeholder
 
     def _report(self, label: str, r: PointResult) -> None:
-        with self._lock:
-            self.done += 1
-            n, total = self.done, self.runs
-        if self.progress is None:
-            return
         if r.error is not None:
             what = f"run failed: {r.error.splitlines()[0] if r.error else ''}"
         else:
             std = r.metrics.get("std_force_N")
             what = ("stable" if r.stable else "UNSTABLE") + (
                 f", std {std:.2f} N" if isinstance(std, (int, float)) else "")
-        self.progress(f"[{n}/{total}] {label}: {what} ({r.wall_s:.0f} s)")
+        line = self.progress_count.finished(label, what, r.wall_s)
+        if self.progress is not None:
+            self.progress(line)
 
-    def run(self, label: str, overrides: Sequence[str]) -> PointResult:
-        return self.submit(label, overrides).result()
+    def run(self, label: str, overrides: Sequence[str], *, why: str = "extra run"
+            ) -> PointResult:
+        return self.submit(label, overrides, why=why).result()
