@@ -24,7 +24,7 @@ import concurrent.futures
 import json
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -142,9 +142,22 @@ class PaperRun:
     series: dict[str, tuple[list[float], list[float]]] = field(default_factory=dict)
 
 
+def _case_line(r: Mapping[str, Any]) -> str:
+    """What one finished case's progress line says about it."""
+    if r.get("error"):
+        return f"FAILED {str(r['error']).splitlines()[0] if r['error'] else ''}"
+    m = r.get("metrics") or {}
+    return f"mean {fmt(m.get('mean_force_N'))} N, std {fmt(m.get('std_force_N'))} N"
+
+
 def run_paper(names: Sequence[str], *, runtime: str, jobs: int, out: Path | str,
-              duration_s: float | None = None, command: str = "") -> PaperRun:
-    """Run ``names`` (``jobs`` at a time) and write paper.md, paper.json and the figures."""
+              duration_s: float | None = None, command: str = "",
+              progress: Callable[[str], None] | None = None) -> PaperRun:
+    """Run ``names`` (``jobs`` at a time) and write paper.md, paper.json and the figures.
+
+    progress: called with one line per finished case (``[3/14] name: ..., ETA ...``)."""
+    # Long: the run loop (sequential or pooled) and the figures share the results.
+    from services.apps.progress import Progress
     from services.recorder.plots import plot_group
 
     out = Path(out)
@@ -152,16 +165,22 @@ def run_paper(names: Sequence[str], *, runtime: str, jobs: int, out: Path | str,
     scenarios = {n: load_scenario(n, duration_s=duration_s) for n in names}
     t0 = time.monotonic()
     results: dict[str, dict[str, Any]] = {}
+    count = Progress(len(names))
+
+    def finished(r: dict[str, Any]) -> None:
+        results[r["name"]] = r
+        if progress is not None:
+            progress(count.finished(r["name"], _case_line(r), float(r["wall_s"])))
+
     if jobs <= 1 or len(names) <= 1:
         for n in names:
-            results[n] = _run_one(scenarios[n], runtime, str(out))
+            finished(_run_one(scenarios[n], runtime, str(out)))
     else:
         pool = InterruptiblePool(jobs)
         try:
             futs = {pool.submit(_run_one, scenarios[n], runtime, str(out)): n for n in names}
             for fut in concurrent.futures.as_completed(futs):
-                r = fut.result()
-                results[r["name"]] = r
+                finished(fut.result())
         except BaseException:
             pool.interrupt()
             pool.shutdown(wait=True, cancel_futures=True)
@@ -287,8 +306,16 @@ def paper_command(args: argparse.Namespace) -> int:
     duration = getattr(args, "duration", None)
     cmd = f"forcehil paper --runtime {args.runtime} --jobs {args.jobs} --out {args.out}" + "".join(
         f" --only {n}" for n in args.only) + (f" --duration {duration:g}" if duration else "")
-    run = run_paper(names, runtime=args.runtime, jobs=max(1, args.jobs), out=args.out,
-                    duration_s=duration, command=cmd)
+    from services.apps.progress import LinePrinter
+
+    printer = LinePrinter(sys.stderr)
+    printer.message(f"forcehil paper: {len(names)} cases, {max(1, args.jobs)} at a time "
+                    f"({args.runtime}) -> {args.out}")
+    try:
+        run = run_paper(names, runtime=args.runtime, jobs=max(1, args.jobs), out=args.out,
+                        duration_s=duration, command=cmd, progress=printer)
+    finally:
+        printer.close()
     for c in run.cases:
         print(f"{c.name}: mean {fmt(c.mean_N)} std {fmt(c.std_N)} max {fmt(c.max_N)} "
               f"peak {fmt(c.peak_N)} N" + (f"  FAILED {c.error}" if c.error else ""))
