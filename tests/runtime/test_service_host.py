@@ -8,8 +8,9 @@ import time
 
 import pytest
 
-from protocol import Topic, VelocityCommand, encode, key
+from protocol import ClockTick, Topic, VelocityCommand, encode, key
 from services.runtime import HostOptions
+from services.runtime.realtime import START_T0_KEY, START_UNTIL_KEY
 from services.runtime.service import make_host
 from services.runtime.zenoh_session import (
     LivelinessWatcher,
@@ -69,17 +70,23 @@ def test_invalid_payload_counted_core_untouched() -> None:
 def test_realtime_smoke_reports_period_stats() -> None:
     rig = f"rt{os.getpid()}"
     ep = free_tcp_endpoint()
-    t0 = time.monotonic_ns() + 1_000 * MS  # shared start instant, after process start-up
     until = 2_000 * MS
+    # No fixed start instant (a t0 1 s ahead was passed before the hosts had started,
+    # and on a loaded machine they came up after t0 + until and ran nothing): the
+    # hosts wait for a start tick, sent once all four are alive, as the launcher does.
     cmds = {c.name: host_command("tests.support.toycores:make",
                                  {"service": c.name, **toy_kwargs(c.name, 8, 50)}, rig,
                                  "realtime",
-                                 ZenohOptions(connect=(ep,), listen=(any_port_endpoint(),)),
-                                 ["--t0-ns", str(t0), "--until-ns", str(until)])
+                                 ZenohOptions(connect=(ep,), listen=(any_port_endpoint(),)))
             for c in toy_set()}
-    with open_session(ZenohOptions(listen=(ep,))) as s:
+    with open_session(ZenohOptions(listen=(ep,))) as s, LivelinessWatcher(s, rig) as w:
         rec = Recorder(s, rig)
         with start_hosts(cmds, env=ENV) as procs:
+            assert w.wait_for(list(cmds), 60.0), w.alive()
+            t0 = time.monotonic_ns() + 200 * MS
+            s.put(key(rig, Topic.CLOCK_TICK), encode(ClockTick(
+                seq=0, stamp_ns=0, source="test", round=0, time_ns=0,
+                manifest={START_T0_KEY: t0, START_UNTIL_KEY: until})))
             codes = {n: p.proc.wait(30) for n, p in procs.items()}
         assert codes == {n: 0 for n in codes}
         data = rec.data()

@@ -48,8 +48,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("host_main: no rig: pass --rig or set FORCEHIL_RIG", file=sys.stderr)
         return 2
     core = load_factory(a.factory)(**json.loads(a.kwargs))
+    # Realtime without --t0-ns waits for a start tick, as the product's services do.
     opts = HostOptions(rig=rig, runtime=a.runtime, wait_timeout_s=a.wait_timeout_s,
-                       t0_ns=a.t0_ns, until_ns=a.until_ns)
+                       t0_ns=a.t0_ns, until_ns=a.until_ns,
+                       wait_start=a.runtime == "realtime" and a.t0_ns is None)
     with open_session(zenoh_options(a)) as session:
         host = make_host(core, session, opts)
         on_stop_signals(host.request_stop)
