@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import threading
 import time
 from typing import Any
 
@@ -142,8 +143,12 @@ def test_external_controller_gets_the_builtin_instants() -> None:
         rec = Recorder(s, rig)
         pub = ctl.declare_publisher(f"forcehil/{rig}/robot/command")
 
+        pinged = threading.Event()
+
         def answer(sample: Any) -> None:
             k = str(sample.key_expr).split("/", 2)[2]
+            if k == "probe/ping":
+                pinged.set()
             if k in (Topic.WRENCH.value, Topic.ROBOT_STATE.value):
                 m = decode(sample.payload.to_bytes(), TOPIC_TYPES[Topic(k)])
                 for ob in law.on_message(Topic(k), m, m.stamp_ns):
@@ -157,6 +162,21 @@ def test_external_controller_gets_the_builtin_instants() -> None:
         with contextlib.ExitStack() as stack:
             for lp in (*local, ext):
                 stack.enter_context(lp)  # type: ignore[arg-type]
+            # Two sessions learn each other's subscribers asynchronously: until they
+            # have, the t=0 sample (or its reply) is dropped and the master waits 20 s
+            # for a reply (failed 3 of 8 loops at load ~9). Wait for both directions.
+            # (Matching status cannot tell: each session matches its own subscribers.)
+            # A ping each way, declared after the subscribers that matter: declarations
+            # travel in order, so a delivered ping means those are known too.
+            pong = threading.Event()
+            pong_sub = s.declare_subscriber(f"forcehil/{rig}/probe/pong", lambda _s: pong.set())
+            deadline = time.monotonic() + 20.0
+            while not (pinged.is_set() and pong.is_set()):
+                assert time.monotonic() < deadline, "the two sessions never met"
+                s.put(f"forcehil/{rig}/probe/ping", b"")
+                ctl.put(f"forcehil/{rig}/probe/pong", b"")
+                time.sleep(0.01)
+            pong_sub.undeclare()
             ClockMaster(s, rig, [], until, local=[*local, ext]).run()
         n_cmd = len(ref[f"forcehil/{rig}/robot/command"])
         assert rec.wait_counts({f"forcehil/{rig}/robot/command": n_cmd}, 20.0)
