@@ -33,6 +33,15 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_cluster_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--cluster", metavar="ADDRESS",
+                   help="run the cases on this Dask scheduler (tcp://host:8786; default "
+                   "$FORCEHIL_CLUSTER), one per worker, instead of --jobs here")
+    p.add_argument("--fetch-recordings", action="store_true",
+                   help="keep every case's recording.mcap and, with --cluster, copy it back "
+                   "from the worker")
+
+
 def build_parser() -> argparse.ArgumentParser:
     # Long: one declaration per subcommand, in --help order; read top to bottom.
     from services.apps.zenoh_flags import add_zenoh_args
@@ -102,6 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runtime", choices=["lockstep", "inprocess"], default="lockstep")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", default="out/paper")
+    _add_cluster_args(p)
     p.add_argument("--duration", type=float, metavar="S",
                    help="shorten every case to S simulated seconds (a smoke run: the windows "
                    "keep their fraction of the run, so the numbers are not the paper's)")
@@ -137,6 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="default: inprocess for the built-in controller, lockstep with --controller",
     )
     p.add_argument("--jobs", type=int, default=2, help="runs at once")
+    _add_cluster_args(p)
     _add_scenario_args(p)
 
     p = sub.add_parser(

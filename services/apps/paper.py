@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from services.apps.cluster import cluster_address, make_executor, paper_case_dir, paper_lost_case
 from services.apps.paper_claims import (
     CLAIMS,
     GROUP_TITLES,
@@ -43,7 +44,6 @@ from services.apps.paper_claims import (
     fmt,
 )
 from services.config.scenario import Scenario, config_dir, load_scenario
-from services.launch.children import InterruptiblePool
 
 __all__ = [
     "CLAIMS",
@@ -79,7 +79,7 @@ def paper_scenarios(only: Sequence[str] = ()) -> list[str]:
 
 
 def case_metrics(s: Scenario, m: Mapping[str, Any], *, wall_s: float | None = None,
-                 error: str | None = None) -> CaseMetrics:
+                 error: str | None = None, worker: str = "local") -> CaseMetrics:
     """A :class:`CaseMetrics` from a scenario and its run's metrics dict."""
     ref = s.reference
     group = ref.group if ref else 0
@@ -95,6 +95,7 @@ def case_metrics(s: Scenario, m: Mapping[str, Any], *, wall_s: float | None = No
         paper_max_N=ref.max_N if ref else None,
         max_basis="peak" if group == 2 else "steady",
         wall_s=wall_s if wall_s is not None else m.get("wall_s"), rtf=m.get("rtf"), error=error,
+        worker=worker,
     )
 
 
@@ -139,12 +140,15 @@ class PaperRun:
     runtime: str
     jobs: int
     command: str
+    cluster: str | None = None
     series: dict[str, tuple[list[float], list[float]]] = field(default_factory=dict)
 
 
 def run_paper(names: Sequence[str], *, runtime: str, jobs: int, out: Path | str,
-              duration_s: float | None = None, command: str = "") -> PaperRun:
-    """Run ``names`` (``jobs`` at a time) and write paper.md, paper.json and the figures."""
+              duration_s: float | None = None, command: str = "", cluster: str | None = None,
+              fetch_recordings: bool = False) -> PaperRun:
+    """Run ``names`` (``jobs`` at a time, or on the Dask scheduler ``cluster``) and write
+    paper.md, paper.json and the figures."""
     from services.recorder.plots import plot_group
 
     out = Path(out)
@@ -152,11 +156,12 @@ def run_paper(names: Sequence[str], *, runtime: str, jobs: int, out: Path | str,
     scenarios = {n: load_scenario(n, duration_s=duration_s) for n in names}
     t0 = time.monotonic()
     results: dict[str, dict[str, Any]] = {}
-    if jobs <= 1 or len(names) <= 1:
+    if not cluster and (jobs <= 1 or len(names) <= 1):
         for n in names:
             results[n] = _run_one(scenarios[n], runtime, str(out))
     else:
-        pool = InterruptiblePool(jobs)
+        pool = make_executor(jobs, cluster, on_failure=paper_lost_case,
+                             fetch_dir=paper_case_dir if fetch_recordings else None)
         try:
             futs = {pool.submit(_run_one, scenarios[n], runtime, str(out)): n for n in names}
             for fut in concurrent.futures.as_completed(futs):
@@ -169,7 +174,9 @@ def run_paper(names: Sequence[str], *, runtime: str, jobs: int, out: Path | str,
         pool.shutdown(wait=True)
     wall = time.monotonic() - t0
     cases = sorted((case_metrics(scenarios[n], results[n]["metrics"], wall_s=results[n]["wall_s"],
-                                 error=results[n]["error"]) for n in names), key=_paper_order)
+                                 error=results[n]["error"],
+                                 worker=results[n].get("worker", "local"))
+                    for n in names), key=_paper_order)
     figures: list[str] = []
     for g in sorted({c.group for c in cases}):
         members = [c for c in cases if c.group == g and results[c.name]["t"]]
@@ -185,6 +192,7 @@ def run_paper(names: Sequence[str], *, runtime: str, jobs: int, out: Path | str,
     run = PaperRun(cases=cases, claims=check_claims(cases), targets=check_targets(cases),
                    figures=figures, wall_s=wall, runtime=runtime, jobs=jobs,
                    command=command or f"forcehil paper --runtime {runtime} --jobs {jobs}",
+                   cluster=cluster,
                    series={n: (results[n]["t"], results[n]["f"]) for n in names})
     (out / "paper.json").write_text(json.dumps(_to_json(run), indent=2), encoding="utf-8")
     (out / "paper.md").write_text(render_markdown(run), encoding="utf-8")
@@ -221,6 +229,7 @@ def _to_json(run: PaperRun) -> dict[str, Any]:
 
     return {
         "command": run.command, "runtime": run.runtime, "jobs": run.jobs,
+        "cluster": run.cluster,
         "wall_s": run.wall_s, "sim_s": sum(c.duration_s for c in run.cases),
         "cases": [case(c) for c in run.cases],
         "claims": [asdict(v) for v in run.claims],
@@ -234,7 +243,9 @@ def render_markdown(run: PaperRun) -> str:
     lines = [
         "# forcehil vs the paper (Section 4)", "",
         f"Command: `{run.command}`  ",
-        f"Runtime: {run.runtime}, {run.jobs} worker(s); total wall time {run.wall_s:.1f} s.", "",
+        f"Runtime: {run.runtime}, "
+        f"{f'on the Dask cluster {run.cluster}' if run.cluster else f'{run.jobs} worker(s)'}; "
+        f"total wall time {run.wall_s:.1f} s.", "",
         "Ours: eq. 34 over t ≥ steady_from_s (mean, std, max) and the whole-run peak. The "
         "paper's F_pmax is compared with our peak in Group 2 (its contact overshoot) and with "
         "our in-window max in Groups 3-4 (marked *).", "",
@@ -287,8 +298,12 @@ def paper_command(args: argparse.Namespace) -> int:
     duration = getattr(args, "duration", None)
     cmd = f"forcehil paper --runtime {args.runtime} --jobs {args.jobs} --out {args.out}" + "".join(
         f" --only {n}" for n in args.only) + (f" --duration {duration:g}" if duration else "")
+    cluster = cluster_address(getattr(args, "cluster", None))
+    if cluster:
+        cmd += f" --cluster {cluster}"
     run = run_paper(names, runtime=args.runtime, jobs=max(1, args.jobs), out=args.out,
-                    duration_s=duration, command=cmd)
+                    duration_s=duration, command=cmd, cluster=cluster,
+                    fetch_recordings=bool(getattr(args, "fetch_recordings", False)))
     for c in run.cases:
         print(f"{c.name}: mean {fmt(c.mean_N)} std {fmt(c.std_N)} max {fmt(c.max_N)} "
               f"peak {fmt(c.peak_N)} N" + (f"  FAILED {c.error}" if c.error else ""))

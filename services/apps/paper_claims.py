@@ -83,6 +83,8 @@ class CaseMetrics:
     wall_s: float | None = None
     rtf: float | None = None
     error: str | None = None
+    #: Who ran the case: "local" (``--jobs``) or a Dask worker's address (``--cluster``).
+    worker: str = "local"
 
     @property
     def compared_max_N(self) -> float | None:

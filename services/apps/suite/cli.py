@@ -29,6 +29,7 @@ def default_runtime(controller_cmd: str | None) -> str:
 
 
 def suite_command(args: argparse.Namespace) -> int:
+    from services.apps.cluster import cluster_address
     from services.apps.suite.report import write_report
     from services.apps.suite.suite import SuiteAborted, run_suite
     from services.apps.suite.sweeps import FULL_GRID, QUICK_GRID, Runner
@@ -46,23 +47,29 @@ def suite_command(args: argparse.Namespace) -> int:
     overrides = list(getattr(args, "set", None) or [])
     duration = getattr(args, "duration", None)
     jobs = int(getattr(args, "jobs", None) or (2 if runtime == "inprocess" else 1))
+    cluster = cluster_address(getattr(args, "cluster", None))
     out = Path(args.out)
     grid = QUICK_GRID if args.quick else FULL_GRID
     try:
         runner = Runner(args.scenario, out, base_overrides=overrides, runtime=runtime,
                         controller_cmd=controller, duration_s=duration, jobs=jobs,
+                        cluster=cluster,
+                        keep_recordings=bool(getattr(args, "fetch_recordings", False)),
                         progress=lambda line: print(line, file=sys.stderr, flush=True))
     except ConfigError as exc:
         print(f"forcehil suite: error: {exc}", file=sys.stderr)
         return EXIT_BAD_SPEC
     print(f"forcehil suite: {args.scenario} ({runtime}, {'quick' if args.quick else 'full'} "
-          f"grid, {jobs} at a time) -> {out}", file=sys.stderr)
+          f"grid, {f'on {cluster}' if cluster else f'{jobs} at a time'}) -> {out}", file=sys.stderr)
     try:
         # An abort leaves the with-block by the exception, so the runs still in
         # flight are interrupted rather than waited for.
         with runner:
             result = run_suite(runner, grid, reqs)
     except SuiteAborted as exc:
+        print(f"forcehil suite: error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except OSError as exc:  # e.g. no Dask scheduler at --cluster
         print(f"forcehil suite: error: {exc}", file=sys.stderr)
         return EXIT_FAILED
     paths = write_report(result, out)

@@ -23,8 +23,8 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from services.apps.cluster import CaseExecutor, make_executor, suite_lost_point, suite_point_dir
 from services.apps.suite.criterion import DEFAULT_CRITERION, StabilityCriterion
-from services.launch.children import InterruptiblePool
 
 __all__ = [
     "AXIS_SPECS",
@@ -195,6 +195,7 @@ class PointResult:
     """One run: the overrides, the verdict (a dict of :class:`Verdict` fields) and metrics.
 
     error: why the run did not complete (the verdict is then unstable).
+    worker: who ran it.
     """
 
     overrides: tuple[str, ...]
@@ -203,6 +204,8 @@ class PointResult:
     metrics: Mapping[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
     error: str | None = None
+    #: Who ran it: "local" (``--jobs``) or a Dask worker's address (``--cluster``).
+    worker: str = "local"
 
     @property
     def stable(self) -> bool:
@@ -211,7 +214,7 @@ class PointResult:
     def to_dict(self) -> dict[str, Any]:
         return {"overrides": list(self.overrides), "out_dir": self.out_dir,
                 "verdict": dict(self.verdict), "metrics": dict(self.metrics),
-                "wall_s": self.wall_s, "error": self.error}
+                "wall_s": self.wall_s, "error": self.error, "worker": self.worker}
 
 
 #: Metrics copied into each point's result (the full metrics.json stays on disk).
@@ -296,6 +299,7 @@ class Runner:
         max_runs: int = 400,
         run_fn: Callable[..., PointResult] = run_point,
         progress: Callable[[str], None] | None = None,
+        cluster: str | None = None,
     ) -> None:
         from services.config.scenario import dump_scenario, load_scenario
 
@@ -319,7 +323,9 @@ class Runner:
         self._dump = dump_scenario
         self.base = load_scenario(scenario, list(self.base_overrides), duration_s=duration_s)
         self._futures: dict[str, Future[PointResult]] = {}
-        self._pool: InterruptiblePool | None = None
+        #: A Dask scheduler address: the points run there instead of ``jobs`` at a time.
+        self.cluster = cluster
+        self._pool: CaseExecutor | None = None
         # The two bisections submit from their own threads.
         self._lock = threading.Lock()
         self.runs = 0
@@ -330,7 +336,10 @@ class Runner:
 
     def __enter__(self) -> Runner:
         # spawn, not fork: workers must not inherit a PyBullet client or Zenoh threads.
-        self._pool = InterruptiblePool(self.jobs, mp_context=get_context("spawn"))
+        self._pool = make_executor(
+            self.jobs, self.cluster, mp_context=get_context("spawn"),
+            fetch_dir=suite_point_dir if self.keep_recordings else None,
+            on_failure=suite_lost_point)
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
