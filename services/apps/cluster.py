@@ -237,9 +237,13 @@ def run_case(fn: Callable[..., Any], args: Sequence[Any], kwargs: Mapping[str, A
         inp, outp, log_path = tdir / "case.pkl", tdir / "result.pkl", tdir / "case.log"
         inp.write_bytes(pickle.dumps((fn, tuple(args), dict(kwargs))))
         with log_path.open("wb") as log:
+            # The child imports what this worker imports (its sys.path), so a worker
+            # started from a checkout runs that checkout's code.
+            env = dict(os.environ)
+            env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p and os.path.isdir(p))
             p = subprocess.Popen([sys.executable, "-m", "services.apps.cluster", str(inp),
                                   str(outp)], stdin=subprocess.DEVNULL, stdout=log,
-                                 stderr=subprocess.STDOUT, start_new_session=True)
+                                 stderr=subprocess.STDOUT, env=env, start_new_session=True)
             try:
                 _wait_case(p, abort)
             finally:
