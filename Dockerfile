@@ -7,7 +7,7 @@ COPY pyproject.toml README.md ./
 COPY protocol ./protocol
 COPY services ./services
 COPY configs ./configs
-RUN pip install --no-cache-dir -e . \
+RUN pip install --no-cache-dir -e ".[cluster]" \
     && python -c "import services.models as m; [m.robot_model(n) for n in m.robot_names()]"
 ENV FORCEHIL_CONFIG_DIR=/opt/forcehil/configs
 ENTRYPOINT ["forcehil"]

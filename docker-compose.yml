@@ -64,6 +64,19 @@ x-forcehil-service: &forcehil-service
   build: .
   pull_policy: build
 
+# The cluster profile's services: the forcehil image, its own network, no Zenoh.
+x-forcehil-cluster: &forcehil-cluster
+  image: forcehil:latest
+  build: .
+  pull_policy: build
+  profiles: [cluster]
+  environment:
+    MPLBACKEND: Agg
+  volumes:
+    - ./out:/out
+  networks: [cluster]
+  depends_on: [scheduler]
+
 services:
   zenoh:
     image: eclipse/zenoh:1.10.0
@@ -107,5 +120,40 @@ services:
     <<: *forcehil-service
     command: ["service", "clock", "--scenario", "${SCENARIO:-default}", "--runtime", "realtime"]
 
+  # -- profile "cluster": a sweep on a Dask cluster (docs/suite.md) --------------------
+  #
+  #   SCENARIO=default docker compose --profile cluster up --build --scale worker=4 \
+  #       --abort-on-container-exit client
+  #
+  # runs `forcehil suite --quick` with its cases on the workers, one complete rig per
+  # case on each worker's own loopback (no Zenoh router), and leaves suite.md,
+  # suite.json and the runs in ./out/suite-$SCENARIO/ (./out is /out everywhere, so
+  # the workers write where the client reads). A worker that dies is retried once on
+  # another (allowed-failures 1), then its case is reported as failed.
+  # DASK_SCHEDULER_HOST / _PORT and DASK_SCHEDULER (host:port) are for the tests,
+  # which run these commands as local processes on loopback.
+  scheduler:
+    <<: *forcehil-cluster
+    entrypoint: ["dask"]
+    command: ["scheduler", "--host", "${DASK_SCHEDULER_HOST:-0.0.0.0}",
+              "--port", "${DASK_SCHEDULER_PORT:-8786}", "--no-dashboard"]
+    environment:
+      DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES: "1"
+    depends_on: []
+
+  worker:
+    <<: *forcehil-cluster
+    entrypoint: ["dask"]
+    # One case at a time per worker, each in a worker process of its own.
+    command: ["worker", "tcp://${DASK_SCHEDULER:-scheduler:8786}", "--nworkers", "1",
+              "--nthreads", "1", "--no-dashboard"]
+
+  client:
+    <<: *forcehil-cluster
+    command: ["suite", "--cluster", "tcp://${DASK_SCHEDULER:-scheduler:8786}", "--quick",
+              "--scenario", "${SCENARIO:-default}", "--out", "/out/suite-${SCENARIO:-default}"]
+    depends_on: [scheduler, worker]
+
 networks:
   rig: {}
+  cluster: {}

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -33,6 +34,8 @@ FORCEHIL = [sys.executable, "-m", "services.apps.cli"]  # the image's ENTRYPOINT
 
 OVERRIDE_EXAMPLE = ROOT / "docker-compose.controller.example.yml"
 RIG_SERVICES = ("plant", "ft_sensor", "robot_server", "recorder", "supervisor")
+#: The ``cluster`` profile: a Dask scheduler, its workers and a suite client.
+CLUSTER_SERVICES = ("scheduler", "worker", "client")
 
 
 def compose_config(env: dict[str, str], *overrides: Path) -> dict:
@@ -70,7 +73,17 @@ def test_compose_file_is_valid_and_has_every_service() -> None:
     cfg = compose_config(_clean_env(SCENARIO="group2_flat"))
     services = cfg["services"]
     assert set(services) == {"zenoh", "plant", "ft_sensor", "robot_server", "controller",
-                             "recorder", "supervisor"}
+                             "recorder", "supervisor", *CLUSTER_SERVICES}
+    # The cluster services start only with --profile cluster; the rig's without it.
+    for name, svc in services.items():
+        assert svc.get("profiles", []) == (["cluster"] if name in CLUSTER_SERVICES else []), name
+    for name in CLUSTER_SERVICES:
+        svc = services[name]
+        assert svc["image"] == "forcehil:latest" and svc["pull_policy"] == "build", name
+        assert list(svc["networks"]) == ["cluster"], name
+    assert services["client"]["command"][:3] == ["suite", "--cluster", "tcp://scheduler:8786"]
+    assert services["worker"]["command"][:2] == ["worker", "tcp://scheduler:8786"]
+    assert services["scheduler"]["command"][:1] == ["scheduler"]
     assert services["zenoh"]["image"].startswith("eclipse/zenoh")
     for name in ("plant", "ft_sensor", "robot_server", "recorder"):
         cmd = services[name]["command"]
@@ -162,8 +175,8 @@ def test_compose_services_run_locally_to_a_finished_scenario(tmp_path: Path) -> 
     with open_session(ZenohOptions(mode="router", listen=(router_ep,))):
         try:
             for name, svc in cfg["services"].items():
-                if name == "zenoh":
-                    continue
+                if name == "zenoh" or "cluster" in svc.get("profiles", []):
+                    continue  # compose up without --profile cluster starts neither
                 env = dict(os.environ)
                 env.update({k: str(v) for k, v in svc["environment"].items()})
                 env["FORCEHIL_ZENOH_CONNECT"] = router_ep  # the router's address here
@@ -205,3 +218,57 @@ def test_compose_services_run_locally_to_a_finished_scenario(tmp_path: Path) -> 
     for topic in ("ft/wrench", "robot/command", "robot/state", "plant/truth"):
         assert f"forcehil/composetest/{topic}" in keys
     assert metrics["peak_force_N"] > 1.0  # the tool reached the surface within the run
+
+
+def test_compose_cluster_profile_runs_locally_to_a_suite(tmp_path: Path) -> None:
+    """The cluster profile's commands, as local processes on loopback: a scheduler, two
+    workers (``--scale worker=2``) and the client's ``forcehil suite --cluster``."""
+    pytest.importorskip("distributed")
+    port = int(free_tcp_endpoint().rsplit(":", 1)[1])
+    cfg = compose_config(_clean_env(SCENARIO="smoke", DASK_SCHEDULER_HOST="127.0.0.1",
+                                    DASK_SCHEDULER_PORT=str(port),
+                                    DASK_SCHEDULER=f"127.0.0.1:{port}"))
+    services = cfg["services"]
+    out = tmp_path / "out"
+    procs: list[tuple[str, subprocess.Popen[bytes]]] = []
+
+    def start(name: str, n: int = 0) -> subprocess.Popen[bytes]:
+        svc = services[name]
+        env = dict(os.environ)
+        env.pop("FORCEHIL_CLUSTER", None)
+        env.update({k: str(v) for k, v in (svc.get("environment") or {}).items()})
+        env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+        cmd = [c.replace("/out", str(out), 1) if c.startswith("/out") else c
+               for c in svc["command"]]
+        # The image's ENTRYPOINT is forcehil; the Dask services set theirs to dask.
+        exe = [sys.executable, "-m", "dask"] if svc.get("entrypoint") == ["dask"] else FORCEHIL
+        log = (tmp_path / f"{name}{n}.log").open("wb")
+        p = subprocess.Popen([*exe, *cmd], env=env, stdout=log, stderr=subprocess.STDOUT,
+                             cwd=ROOT, start_new_session=True)
+        procs.append((f"{name}{n}", p))
+        return p
+
+    try:
+        start("scheduler")
+        start("worker", 0)
+        start("worker", 1)
+        client = start("client")
+        rc = client.wait(timeout=300)
+        assert rc == 0, (tmp_path / "client0.log").read_text()[-4000:]
+    finally:
+        for _, p in reversed(procs):
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+        deadline = time.monotonic() + 15
+        for _, p in procs:
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+    doc = json.loads((out / "suite-smoke" / "suite.json").read_text())
+    points = [doc["baseline"], *(p for pts in doc["sweeps"].values() for p in pts)]
+    workers = {p["worker"] for p in points}
+    assert "local" not in workers and len(workers) == 2, workers
+    assert all(p["error"] is None for p in points)
+    assert all((Path(p["out_dir"]) / "metrics.json").exists() for p in points)
