@@ -61,8 +61,6 @@ __all__ = [
     "make_executor",
     "paper_case_dir",
     "paper_lost_case",
-    "suite_lost_point",
-    "suite_point_dir",
     "with_worker",
 ]
 
@@ -93,7 +91,14 @@ class CaseExecutor(Protocol):
 
 
 class CaseProcessDied(RuntimeError):
-    """A case's process on a worker ended without a result (killed, crashed)."""
+    """A case's process on ``worker`` ended without a result (killed, crashed)."""
+
+    def __init__(self, message: str, worker: str = "") -> None:
+        super().__init__(message, worker)  # both in args: it pickles back to the client
+        self.worker = worker
+
+    def __str__(self) -> str:
+        return str(self.args[0])
 
 
 def cluster_address(arg: str | None) -> str | None:
@@ -201,6 +206,8 @@ class ClusterExecutor:
 
 
 def _failed_worker(exc: BaseException) -> str:
+    if isinstance(exc, CaseProcessDied) and exc.worker:
+        return exc.worker
     # KilledWorker names the last worker that died running the task.
     last = getattr(exc, "last_worker", None)
     addr = getattr(last, "address", None)
@@ -252,7 +259,7 @@ def run_case(fn: Callable[..., Any], args: Sequence[Any], kwargs: Mapping[str, A
         if p.returncode != 0 or not outp.exists():
             tail = "\n".join(log_path.read_text(errors="replace").splitlines()[-20:])
             raise CaseProcessDied(f"the case process on {worker} exited with status "
-                                  f"{p.returncode}; its log ends:\n{tail}")
+                                  f"{p.returncode}; its log ends:\n{tail}", worker)
         value = pickle.loads(outp.read_bytes())
     files: dict[str, bytes] = {}
     if fetch_dir is not None:
@@ -299,22 +306,6 @@ def _case_main(argv: Sequence[str]) -> int:
 
 
 # -- what the suite and the paper pass ------------------------------------------------
-
-
-def suite_point_dir(args: tuple[Any, ...], kwargs: Mapping[str, Any]) -> str:
-    """The folder of a :func:`~services.apps.suite.sweeps.run_point` call."""
-    return str(args[2])
-
-
-def suite_lost_point(args: tuple[Any, ...], kwargs: Mapping[str, Any], why: str,
-                     worker: str) -> Any:
-    """A failed :class:`~services.apps.suite.sweeps.PointResult` for a case the cluster lost."""
-    from services.apps.suite.sweeps import PointResult, _failed_verdict
-    from services.config.scenario import load_scenario
-
-    s = load_scenario(args[0], list(args[1]), duration_s=kwargs.get("duration_s"))
-    return PointResult(tuple(args[1]), str(args[2]), _failed_verdict(s.desired_force_N, why),
-                       error=why, worker=worker)
 
 
 def paper_case_dir(args: tuple[Any, ...], kwargs: Mapping[str, Any]) -> str:

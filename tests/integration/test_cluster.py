@@ -13,7 +13,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import re
+import signal
+import time
 from pathlib import Path
 from typing import Any
 
@@ -65,9 +68,51 @@ def _points(doc: dict[str, Any]) -> list[dict[str, Any]]:
 
 @pytest.fixture(scope="module")
 def cluster() -> Any:
-    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
-                                  host="127.0.0.1", dashboard_address=None) as c:
+    import dask
+
+    # "Retried once": the scheduler gives up on a task after one worker died running it
+    # (the compose profile sets the same on its scheduler).
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
+            distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
+                                     host="127.0.0.1", dashboard_address=None) as c:
         yield c
+
+
+def _attempt(log: str, how: str) -> str:
+    """A case that notes each attempt, then dies the way ``how`` says (in the case process)."""
+    with open(log, "a") as f:
+        f.write(f"{os.getpid()}\n")
+    if how == "exit":
+        os._exit(3)  # the case process dies
+    if how == "kill-worker":
+        os.kill(os.getppid(), signal.SIGKILL)  # the worker process dies
+        time.sleep(30)
+    return f"ok {how}"
+
+
+def _lost(args: tuple[Any, ...], kwargs: Any, why: str, worker: str) -> dict[str, str]:
+    return {"lost": why, "worker": worker}
+
+
+@pytest.mark.parametrize("how", ["exit", "kill-worker"])
+def test_a_dying_case_is_retried_once_then_reported_failed(tmp_path: Path, cluster: Any,
+                                                           how: str) -> None:
+    from services.apps.cluster import ClusterExecutor
+
+    log = tmp_path / "attempts"
+    ex = ClusterExecutor(cluster.scheduler_address, on_failure=_lost)
+    try:
+        ok = ex.submit(_attempt, str(tmp_path / "ok"), "none").result(timeout=60)
+        failed = ex.submit(_attempt, str(log), how).result(timeout=120)
+    finally:
+        ex.shutdown(wait=False)
+    assert ok == "ok none"
+    assert len(log.read_text().split()) == 2, "one attempt and one retry"
+    if how == "exit":
+        assert "CaseProcessDied" in failed["lost"] and "status 3" in failed["lost"], failed
+    else:
+        assert "KilledWorker" in failed["lost"], failed
+    assert failed["worker"].startswith("tcp://127.0.0.1:"), failed
 
 
 def test_suite_on_a_local_cluster_equals_jobs_2(tmp_path: Path, cluster: Any) -> None:

@@ -23,7 +23,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from services.apps.cluster import CaseExecutor, make_executor, suite_lost_point, suite_point_dir
+from services.apps.cluster import CaseExecutor, make_executor
 from services.apps.suite.criterion import DEFAULT_CRITERION, StabilityCriterion
 
 __all__ = [
@@ -231,6 +231,21 @@ def _failed_verdict(F_d: float, why: str) -> dict[str, Any]:
             "settle_time_s": None, "stops": {"run_failed": 1}, "mean_error_N": None}
 
 
+def _point_dir(args: tuple[Any, ...], kwargs: Mapping[str, Any]) -> str:
+    """The folder of a :func:`run_point` call (what ``--fetch-recordings`` copies back)."""
+    return str(args[2])
+
+
+def _lost_point(args: tuple[Any, ...], kwargs: Mapping[str, Any], why: str,
+                worker: str) -> PointResult:
+    """The failed point of a :func:`run_point` call the cluster lost (its worker died)."""
+    from services.config.scenario import load_scenario
+
+    s = load_scenario(args[0], list(args[1]), duration_s=kwargs.get("duration_s"))
+    return PointResult(tuple(args[1]), str(args[2]), _failed_verdict(s.desired_force_N, why),
+                       error=why, worker=worker)
+
+
 def run_point(
     scenario: str,
     overrides: Sequence[str],
@@ -338,8 +353,8 @@ class Runner:
         # spawn, not fork: workers must not inherit a PyBullet client or Zenoh threads.
         self._pool = make_executor(
             self.jobs, self.cluster, mp_context=get_context("spawn"),
-            fetch_dir=suite_point_dir if self.keep_recordings else None,
-            on_failure=suite_lost_point)
+            fetch_dir=_point_dir if self.keep_recordings else None,
+            on_failure=_lost_point)
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
