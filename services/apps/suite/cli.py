@@ -34,6 +34,7 @@ def default_runtime(controller_cmd: str | None) -> str:
 
 
 def suite_command(args: argparse.Namespace) -> int:
+    from services.apps.cluster import cluster_address
     from services.apps.progress import LinePrinter
     from services.apps.suite.report import write_report
     from services.apps.suite.suite import SuiteAborted, SuiteInterrupted, run_suite
@@ -52,18 +53,21 @@ def suite_command(args: argparse.Namespace) -> int:
     overrides = list(getattr(args, "set", None) or [])
     duration = getattr(args, "duration", None)
     jobs = int(getattr(args, "jobs", None) or (2 if runtime == "inprocess" else 1))
+    cluster = cluster_address(getattr(args, "cluster", None))
     out = Path(args.out)
     grid = QUICK_GRID if args.quick else FULL_GRID
     printer = LinePrinter(sys.stderr)
     try:
         runner = Runner(args.scenario, out, base_overrides=overrides, runtime=runtime,
                         controller_cmd=controller, duration_s=duration, jobs=jobs,
+                        cluster=cluster,
+                        keep_recordings=bool(getattr(args, "fetch_recordings", False)),
                         progress=printer, notify=printer.message)
     except ConfigError as exc:
         print(f"forcehil suite: error: {exc}", file=sys.stderr)
         return EXIT_BAD_SPEC
     print(f"forcehil suite: {args.scenario} ({runtime}, {'quick' if args.quick else 'full'} "
-          f"grid, {jobs} at a time) -> {out}", file=sys.stderr)
+          f"grid, {f'on {cluster}' if cluster else f'{jobs} at a time'}) -> {out}", file=sys.stderr)
     try:
         # An abort or an interrupt leaves the with-block by the exception, so the
         # runs still in flight are stopped (their children too) rather than waited for.
@@ -76,6 +80,10 @@ def suite_command(args: argparse.Namespace) -> int:
     except SuiteInterrupted as exc:
         _write_partial(exc.partial, out, printer)
         raise  # forcehil's main reports the interrupt (exit 130 / 143)
+    except OSError as exc:  # e.g. no Dask scheduler at --cluster
+        printer.close()
+        print(f"forcehil suite: error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     printer.close()
     paths = write_report(result, out)
     cl, cp = result.critical_latency, result.critical_period

@@ -23,9 +23,9 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from services.apps.cluster import CaseExecutor, make_executor
 from services.apps.progress import Progress
 from services.apps.suite.criterion import DEFAULT_CRITERION, StabilityCriterion
-from services.launch.children import InterruptiblePool
 
 __all__ = [
     "AXIS_SPECS",
@@ -196,6 +196,7 @@ class PointResult:
     """One run: the overrides, the verdict (a dict of :class:`Verdict` fields) and metrics.
 
     error: why the run did not complete (the verdict is then unstable).
+    worker: who ran it.
     """
 
     overrides: tuple[str, ...]
@@ -204,6 +205,8 @@ class PointResult:
     metrics: Mapping[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
     error: str | None = None
+    #: Who ran it: "local" (``--jobs``) or a Dask worker's address (``--cluster``).
+    worker: str = "local"
 
     @property
     def stable(self) -> bool:
@@ -212,7 +215,7 @@ class PointResult:
     def to_dict(self) -> dict[str, Any]:
         return {"overrides": list(self.overrides), "out_dir": self.out_dir,
                 "verdict": dict(self.verdict), "metrics": dict(self.metrics),
-                "wall_s": self.wall_s, "error": self.error}
+                "wall_s": self.wall_s, "error": self.error, "worker": self.worker}
 
 
 #: Metrics copied into each point's result (the full metrics.json stays on disk).
@@ -227,6 +230,21 @@ def _failed_verdict(F_d: float, why: str) -> dict[str, Any]:
             "std_force_N": None, "max_force_N": None, "peak_force_N": None,
             "amplitude_N": None, "contact_losses": 0, "n_steady": 0, "F_d_N": F_d,
             "settle_time_s": None, "stops": {"run_failed": 1}, "mean_error_N": None}
+
+
+def _point_dir(args: tuple[Any, ...], kwargs: Mapping[str, Any]) -> str:
+    """The folder of a :func:`run_point` call (what ``--fetch-recordings`` copies back)."""
+    return str(args[2])
+
+
+def _lost_point(args: tuple[Any, ...], kwargs: Mapping[str, Any], why: str,
+                worker: str) -> PointResult:
+    """The failed point of a :func:`run_point` call the cluster lost (its worker died)."""
+    from services.config.scenario import load_scenario
+
+    s = load_scenario(args[0], list(args[1]), duration_s=kwargs.get("duration_s"))
+    return PointResult(tuple(args[1]), str(args[2]), _failed_verdict(s.desired_force_N, why),
+                       error=why, worker=worker)
 
 
 def run_point(
@@ -298,6 +316,7 @@ class Runner:
         run_fn: Callable[..., PointResult] = run_point,
         progress: Callable[[str], None] | None = None,
         notify: Callable[[str], None] | None = None,
+        cluster: str | None = None,
     ) -> None:
         from services.config.scenario import dump_scenario, load_scenario
 
@@ -325,7 +344,9 @@ class Runner:
         self._dump = dump_scenario
         self.base = load_scenario(scenario, list(self.base_overrides), duration_s=duration_s)
         self._futures: dict[str, Future[PointResult]] = {}
-        self._pool: InterruptiblePool | None = None
+        #: A Dask scheduler address: the points run there instead of ``jobs`` at a time.
+        self.cluster = cluster
+        self._pool: CaseExecutor | None = None
         # The two bisections submit from their own threads.
         self._lock = threading.Lock()
         self.runs = 0
@@ -336,7 +357,10 @@ class Runner:
 
     def __enter__(self) -> Runner:
         # spawn, not fork: workers must not inherit a PyBullet client or Zenoh threads.
-        self._pool = InterruptiblePool(self.jobs, mp_context=get_context("spawn"))
+        self._pool = make_executor(
+            self.jobs, self.cluster, mp_context=get_context("spawn"),
+            fetch_dir=_point_dir if self.keep_recordings else None,
+            on_failure=_lost_point)
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
