@@ -31,14 +31,16 @@ from services.robot_server.config import RobotServerConfig
 from services.robot_server.kinematics import DampedInverse, Kinematics, scale_to_joint_limits
 from services.robot_server.server import (
     VelocityShaper,
+    clamp_angular,
     clamp_twist,
-    quat_integrate,
-    rotation_error,
+    quat_integrate_floats,
+    rotation_error_floats,
 )
 
 __all__ = ["RobotServerCore"]
 
 _NS_PER_S = 1e9
+_ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 def _is_int(x: object) -> bool:
@@ -139,8 +141,8 @@ class RobotServerCore(ServiceCore):
         #: dls_inverse with config.ik, bit-identical, skipping provably unneeded work.
         self._dls = DampedInverse(config.ik)
         self.mode = "running"
-        #: The twist the server tracks toward (after clamping): zero when stopped.
-        self.target_twist = np.zeros(6)
+        #: The twist the server tracks toward (after clamping; 6 floats): zero when stopped.
+        self.target_twist: tuple[float, ...] = _ZERO6
         self.accel = config.max_accel_m_s2
         self.last_command_seq = -1
         self._last_command_stamp_ns = -1
@@ -159,8 +161,11 @@ class RobotServerCore(ServiceCore):
         self._hold_peak_N = 0.0
         #: The limit watches the true contact force (else the F/T samples).
         self._watch_contact = config.force_limit_source == "contact"
-        self._outside_sign = np.zeros(3)
-        self._q_ref: np.ndarray | None = None
+        #: Per axis, the side of the workspace box a truth since the last tick was
+        #: outside of (+1.0 / -1.0), or None: every one was inside.
+        self._outside_sign: list[float] | None = None
+        #: The orientation hold's reference quaternion (xyzw floats).
+        self._q_ref: list[float] | None = None
         self._zero_since_ns: int | None = None
         self._latest_sample_seq = -1
         self._latest_answered = -1
@@ -191,12 +196,15 @@ class RobotServerCore(ServiceCore):
         return []
 
     def next_wakeup_ns(self) -> int | None:
-        times = [self._next_tick_ns]
-        for link in (self.command_link, self.state_link):
-            due = link.next_due_ns()
-            if due is not None:
-                times.append(due)
-        return min(times)
+        # min() of the tick and the links' due times, without building a list.
+        t = self._next_tick_ns
+        due = self.command_link.next_due_ns()
+        if due is not None and due < t:
+            t = due
+        due = self.state_link.next_due_ns()
+        if due is not None and due < t:
+            t = due
+        return t
 
     def on_message(self, topic: Topic, message: Message, now_ns: int) -> list[Outbound]:
         if topic is Topic.COMMAND and isinstance(message, VelocityCommand):
@@ -306,7 +314,7 @@ class RobotServerCore(ServiceCore):
             out.append(self.event(now_ns, "running", "info",
                                   "valid command after a watchdog stop: running",
                                   seq=cmd.seq))
-        self.target_twist = twist
+        self.target_twist = tuple(twist.tolist())
         accel = cmd.accel_m_s2
         self.accel = self.config.max_accel_m_s2 if accel == 0.0 or \
             accel > self.config.max_accel_m_s2 else float(accel)
@@ -337,13 +345,13 @@ class RobotServerCore(ServiceCore):
         p = truth.tool_position_m
         lo, hi = self._lo_list, self._hi_list
         if not (lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1] and lo[2] <= p[2] <= hi[2]):
-            sign = self._outside_sign.tolist()
+            sign = [0.0, 0.0, 0.0] if self._outside_sign is None else self._outside_sign
             for i in range(3):
                 if p[i] > hi[i]:
                     sign[i] = 1.0
                 elif p[i] < lo[i]:
                     sign[i] = -1.0
-            self._outside_sign = np.array(sign)
+            self._outside_sign = sign
         return []
 
     def _observe_force(self, force: float) -> None:
@@ -362,23 +370,24 @@ class RobotServerCore(ServiceCore):
     # -- the control tick ------------------------------------------------------------
     def _protect(self, now_ns: int, why: str, detail: str, **values: float) -> list[Outbound]:
         self.mode = "protective_stop"
-        self.target_twist = np.zeros(6)
+        self.target_twist = _ZERO6
         self._zero_since_ns = None
         return [self.event(now_ns, "protective_stop", "error", f"{why}: {detail}", **values)]
 
     def _safety(self, now_ns: int) -> list[Outbound]:
         out: list[Outbound] = []
         max_force, self._max_force_N = self._max_force_N, 0.0
-        outside, self._outside_sign = self._outside_sign, np.zeros(3)
+        outside, self._outside_sign = self._outside_sign, None
         if self.mode != "protective_stop":
             if max_force > 0.0:
                 out += self._protect(now_ns, "force", f"{max_force:.3f} N above the limit "
                                      f"{self._force_trip_N:.3f} N", force_N=max_force)
-            elif outside.any():
+            elif outside is not None and any(outside):
                 # Outside the box only trips while the robot drives (or is about to
                 # drive) further out, so a re-enabled robot can move back in.
-                if np.any(outside * self.target_twist[:3] > 0.0) \
-                        or np.any(outside * self.shaper.lag_state[:3] > 0.0):
+                tw, lag = self.target_twist, self.shaper.lag_floats
+                if any(outside[i] * tw[i] > 0.0 for i in range(3)) \
+                        or any(outside[i] * lag[i] > 0.0 for i in range(3)):
                     assert self._truth is not None
                     p = self._truth.tool_position_m
                     out += self._protect(now_ns, "workspace",
@@ -386,7 +395,7 @@ class RobotServerCore(ServiceCore):
                                          x_m=p[0], y_m=p[1], z_m=p[2])
         if self.mode == "running" and now_ns >= self._deadline_ns:
             self.mode = "watchdog_stop"
-            self.target_twist = np.zeros(6)
+            self.target_twist = _ZERO6
             out.append(self.event(now_ns, "watchdog_stop", "warning",
                                   "no valid command within the watchdog time",
                                   last_command_seq=self.last_command_seq))
@@ -408,41 +417,48 @@ class RobotServerCore(ServiceCore):
         return out
 
     def _tick(self, now_ns: int) -> list[Outbound]:
+        # Six-vectors are tuples / lists of Python floats here: the same IEEE operations,
+        # in the same order, as the numpy formulation (tests/robot_server/test_rs_floats.py).
         out = self._safety(now_ns)
         dt_s = self._dt_s if self._last_tick_ns is None \
             else (now_ns - self._last_tick_ns) / _NS_PER_S
         self._last_tick_ns = now_ns
-        if self.mode == "running":
-            twist = self.shaper.step(self.target_twist, self.accel, dt_s).copy()
+        running = self.mode == "running"
+        if running:
+            twist = self.shaper.step_floats(self.target_twist, self.accel, dt_s)
         else:
             # A stop is the robot's own braking of its actual motion (not a target
             # through the speedl lag): docs/robot_server.md "Stop model".
-            twist = self.shaper.brake(self.config.stop_decel_m_s2, dt_s).copy()
+            twist = self.shaper.brake_floats(self.config.stop_decel_m_s2, dt_s)
         truth = self._truth
         if truth is None:
             # No joint state yet: hold the joints still.
-            qdot = np.zeros(self.kin.n_joints)
+            qdot_rad_s: tuple[float, ...] = (0.0,) * self.kin.n_joints
         else:
-            q = np.array(truth.q_rad, dtype=float)
-            quat, jac = self.kin.orientation_jacobian(q)
-            ik_twist = twist
-            if self.mode == "running" and self.config.orientation_hold_gain_per_s > 0.0:
+            quat, jac = self.kin.orientation_jacobian(np.array(truth.q_rad, dtype=float))
+            gain = self.config.orientation_hold_gain_per_s
+            if running and gain > 0.0:
+                cur = quat.tolist()
                 if self._q_ref is None:
-                    self._q_ref = quat
-                err = rotation_error(self._q_ref, quat)
-                ik_twist = twist.copy()
-                ik_twist[3:] += self.config.orientation_hold_gain_per_s * err
-                ik_twist, _ = clamp_twist(ik_twist, math.inf, self.config.max_tool_speed_rad_s)
+                    self._q_ref = cur
+                e0, e1, e2 = rotation_error_floats(self._q_ref, cur)
+                ik_twist = np.array(clamp_angular(
+                    [twist[0], twist[1], twist[2],
+                     twist[3] + gain * e0, twist[4] + gain * e1, twist[5] + gain * e2],
+                    self.config.max_tool_speed_rad_s))
                 # The reference follows the commanded rotation, so only drift is corrected.
-                self._q_ref = quat_integrate(self._q_ref, twist[3:], self._dt_s)
+                self._q_ref = quat_integrate_floats(self._q_ref, twist[3], twist[4], twist[5],
+                                                    self._dt_s)
             else:
                 self._q_ref = None
+                ik_twist = np.array(twist)
             qdot, scale = scale_to_joint_limits(self._dls(jac, ik_twist),
                                                 self.kin.velocity_limits)
             self.joint_limited_ticks += int(scale < 1.0)
+            qdot_rad_s = _floats(qdot)
         out.append(Outbound(Topic.JOINT_TARGETS, JointTargets(
             seq=self.next_seq(Topic.JOINT_TARGETS), stamp_ns=now_ns, source=self.name,
-            apply_ns=now_ns, qdot_rad_s=_floats(qdot))))
+            apply_ns=now_ns, qdot_rad_s=qdot_rad_s)))
         if truth is not None:
             self.state_link.send(_robot_state(
                 seq=-1, stamp_ns=now_ns, source=self.name,
@@ -451,7 +467,9 @@ class RobotServerCore(ServiceCore):
                 tool_position_m=truth.tool_position_m,
                 tool_orientation_xyzw=truth.tool_orientation_xyzw,
                 tool_twist=truth.tool_twist,
-                commanded_twist=_floats(self.shaper.tracked),
+                # The same tuple object while the tracked twist keeps its bits (a held
+                # command): the recorder reuses the encoding of an identical tuple.
+                commanded_twist=self.shaper.tracked_floats,
                 last_command_seq=self.last_command_seq,
             ), now_ns)
         return out

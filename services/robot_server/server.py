@@ -26,10 +26,13 @@ import numpy as np
 
 __all__ = [
     "VelocityShaper",
+    "clamp_angular",
     "clamp_twist",
     "quat_integrate",
+    "quat_integrate_floats",
     "rate_limit",
     "rotation_error",
+    "rotation_error_floats",
 ]
 
 #: Floor (m/s or rad/s) of the threshold below which a decaying lag state is
@@ -49,6 +52,13 @@ def _norm(v: np.ndarray) -> float:
     return float(np.linalg.norm(v))
 
 
+def _norm3(x: float, y: float, z: float) -> float:
+    """``_norm`` of a float64 3-vector on Python floats: ``ndarray.dot`` of 3 (and 4)
+    elements sums the squares left to right without FMA here (a test checks it on
+    random vectors), so ``(x*x + y*y) + z*z`` is the same sum, bit for bit."""
+    return math.sqrt(x * x + y * y + z * z)
+
+
 def _limit_norm(v: np.ndarray, limit: float) -> tuple[np.ndarray, bool]:
     n = _norm(v)
     if n <= limit:
@@ -66,6 +76,36 @@ def clamp_twist(twist: np.ndarray, max_lin: float, max_ang: float) -> tuple[np.n
     return np.concatenate([lin, ang]), c1 or c2
 
 
+def _limit3(x: float, y: float, z: float, limit: float) -> tuple[float, float, float]:
+    """:func:`_limit_norm` of a 3-vector on Python floats (same operations)."""
+    n = math.sqrt(x * x + y * y + z * z)
+    if n <= limit:
+        return x, y, z
+    k = limit / n
+    return x * k, y * k, z * k
+
+
+def clamp_angular(twist: list[float], max_ang: float) -> list[float]:
+    """``clamp_twist(twist, inf, max_ang)[0]`` of a 6-list, on Python floats."""
+    x, y, z = _limit3(twist[0], twist[1], twist[2], math.inf)
+    a, b, c = _limit3(twist[3], twist[4], twist[5], max_ang)
+    return [x, y, z, a, b, c]
+
+
+def _rate_limit_floats(current: tuple[float, ...], target: tuple[float, ...] | list[float],
+                       max_step: float) -> tuple[float, ...]:
+    """:func:`rate_limit` on Python floats; returns ``current`` itself when the result
+    is the same bits (the target reached: every delta zero, no -0.0 in current, which
+    ``-0.0 + 0.0`` would turn into +0.0)."""
+    c0, c1, c2, c3, c4, c5 = current
+    d0, d1, d2 = _limit3(target[0] - c0, target[1] - c1, target[2] - c2, max_step)
+    d3, d4, d5 = _limit3(target[3] - c3, target[4] - c4, target[5] - c5, max_step)
+    if not (d0 or d1 or d2 or d3 or d4 or d5) \
+            and all(c or math.copysign(1.0, c) > 0.0 for c in current):
+        return current
+    return (c0 + d0, c1 + d1, c2 + d2, c3 + d3, c4 + d4, c5 + d5)
+
+
 def rate_limit(current: np.ndarray, target: np.ndarray, max_step: float) -> np.ndarray:
     """Move ``current`` toward ``target`` by at most ``max_step`` in each part's norm."""
     delta = target - current
@@ -74,44 +114,99 @@ def rate_limit(current: np.ndarray, target: np.ndarray, max_step: float) -> np.n
     return current + np.concatenate([lin, ang])
 
 
+_ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def _floats6(v: object) -> tuple[float, ...]:
+    a = np.asarray(v, dtype=float)
+    if a.shape != (6,):
+        raise ValueError(f"expected 6 values, got shape {a.shape}")
+    return tuple(a.tolist())
+
+
 class VelocityShaper:
-    """Acceleration limit followed by the exact first-order lag, one tick at a time."""
+    """Acceleration limit followed by the exact first-order lag, one tick at a time.
+
+    The state is kept as tuples of six Python floats (``*_floats``; the same IEEE
+    operations, in the same order, as the numpy formulation on float64 arrays, without
+    a dozen array temporaries a tick); ``tracked``, ``lag_state`` and ``output`` give
+    (and take) them as arrays. ``tracked_floats`` is the same tuple object for as long
+    as the tracked twist keeps its bits (a held command).
+    """
 
     def __init__(self, T_R_s: float) -> None:
         if not (math.isfinite(T_R_s) and T_R_s >= 0.0):
             raise ValueError("T_R_s: must be a finite number >= 0")
         self.T_R_s = T_R_s
         #: u: the rate-limited twist being tracked (before the lag).
-        self.tracked = np.zeros(6)
+        self.tracked_floats: tuple[float, ...] = _ZERO6
         #: v(t_k): the lag output at the last tick.
-        self.lag_state = np.zeros(6)
+        self.lag_floats: tuple[float, ...] = _ZERO6
         #: Mean lag output over the coming tick: what the joints are driven with.
-        self.output = np.zeros(6)
+        self.output_floats: tuple[float, ...] = _ZERO6
         #: The last tick was a stop's braking tick (lag_state is then the actual velocity).
         self._braking = False
 
+    @property
+    def tracked(self) -> np.ndarray:
+        return np.array(self.tracked_floats)
+
+    @tracked.setter
+    def tracked(self, v: np.ndarray) -> None:
+        self.tracked_floats = _floats6(v)
+
+    @property
+    def lag_state(self) -> np.ndarray:
+        return np.array(self.lag_floats)
+
+    @lag_state.setter
+    def lag_state(self, v: np.ndarray) -> None:
+        self.lag_floats = _floats6(v)
+
+    @property
+    def output(self) -> np.ndarray:
+        return np.array(self.output_floats)
+
+    @output.setter
+    def output(self, v: np.ndarray) -> None:
+        self.output_floats = _floats6(v)
+
     def step(self, target: np.ndarray, accel: float, dt_s: float) -> np.ndarray:
         """Advance one tick of ``dt_s`` toward ``target`` at ``accel``; returns the output twist."""
+        return np.array(self.step_floats(_floats6(target), accel, dt_s))
+
+    def step_floats(self, target: tuple[float, ...] | list[float], accel: float,
+                    dt_s: float) -> tuple[float, ...]:
+        """:meth:`step` on six floats (``target``: 6 Python floats); returns the output."""
         self._braking = False
+        u = self.tracked_floats
+        max_step = accel * dt_s
         if self.T_R_s > 0.0:
             a = math.exp(-dt_s / self.T_R_s)
-            self.lag_state = a * self.lag_state + (1.0 - a) * self.tracked
-            self.tracked = rate_limit(self.tracked, target, accel * dt_s)
-            mean_gain = (self.T_R_s / dt_s) * (1.0 - a) if dt_s > 0.0 else 1.0
-            self.output = self.tracked + (self.lag_state - self.tracked) * mean_gain
+            b = 1.0 - a
+            v = self.lag_floats
+            lag: tuple[float, ...] = (a * v[0] + b * u[0], a * v[1] + b * u[1], a * v[2] + b * u[2],
+                   a * v[3] + b * u[3], a * v[4] + b * u[4], a * v[5] + b * u[5])
+            u = _rate_limit_floats(u, target, max_step)
+            g = (self.T_R_s / dt_s) * (1.0 - a) if dt_s > 0.0 else 1.0
+            out: tuple[float, ...] = (u[0] + (lag[0] - u[0]) * g, u[1] + (lag[1] - u[1]) * g,
+                   u[2] + (lag[2] - u[2]) * g, u[3] + (lag[3] - u[3]) * g,
+                   u[4] + (lag[4] - u[4]) * g, u[5] + (lag[5] - u[5]) * g)
         else:
-            self.lag_state = self.tracked.copy()
-            self.tracked = rate_limit(self.tracked, target, accel * dt_s)
-            self.output = self.tracked.copy()
+            lag = u
+            u = out = _rate_limit_floats(u, target, max_step)
+        self.tracked_floats = u
         # Once the tracked twist is zero, the lag's exponential tail is cut when
         # it is within one tick's allowed velocity change, so a stop ends at
         # exactly zero in finite time without exceeding the acceleration limit.
-        rest = max(REST_EPS, accel * dt_s)
-        if not self.tracked.any() and _norm(self.lag_state[:3]) <= rest \
-                and _norm(self.lag_state[3:]) <= rest:
-            self.lag_state[:] = 0.0
-            self.output[:] = 0.0
-        return self.output
+        rest = max(REST_EPS, max_step)
+        if not (u[0] or u[1] or u[2] or u[3] or u[4] or u[5]) \
+                and _norm3(lag[0], lag[1], lag[2]) <= rest \
+                and _norm3(lag[3], lag[4], lag[5]) <= rest:
+            lag = out = _ZERO6
+        self.lag_floats = lag
+        self.output_floats = out
+        return out
 
     def brake(self, decel: float, dt_s: float) -> np.ndarray:
         """One tick of a stop: the actual velocity brakes to zero at ``decel``, bypassing T_R.
@@ -127,34 +222,43 @@ class VelocityShaper:
         run that resumes (a watchdog stop ended by a valid command) continues
         from the actual velocity with no jump.
         """
+        return np.array(self.brake_floats(decel, dt_s))
+
+    def brake_floats(self, decel: float, dt_s: float) -> tuple[float, ...]:
+        """:meth:`brake` on six floats; returns the output."""
+        v0 = self.lag_floats
         if not self._braking and self.T_R_s > 0.0:
             a = math.exp(-dt_s / self.T_R_s)
-            self.lag_state = a * self.lag_state + (1.0 - a) * self.tracked
+            b = 1.0 - a
+            u = self.tracked_floats
+            v0 = tuple(a * v0[i] + b * u[i] for i in range(6))
         self._braking = True
-        v0 = self.lag_state
         step = decel * dt_s
-        end = np.zeros(6)
-        mean = np.zeros(6)
-        for sl in (slice(0, 3), slice(3, 6)):
-            part = v0[sl]
-            n = _norm(part)
+        end = [0.0] * 6
+        mean = [0.0] * 6
+        for i in (0, 3):
+            p0, p1, p2 = v0[i], v0[i + 1], v0[i + 2]
+            n = _norm3(p0, p1, p2)
             if n == 0.0:
                 continue
             if n > step:
-                end[sl] = part * (1.0 - step / n)
-                mean[sl] = 0.5 * (part + end[sl])
+                k = 1.0 - step / n
+                e0, e1, e2 = p0 * k, p1 * k, p2 * k
+                end[i:i + 3] = e0, e1, e2
+                mean[i:i + 3] = 0.5 * (p0 + e0), 0.5 * (p1 + e1), 0.5 * (p2 + e2)
             else:
                 # Comes to rest inside this tick: the distance n^2 / (2 decel) over dt.
-                mean[sl] = part * (n / (2.0 * step))
-        self.lag_state = end
-        self.tracked = end.copy()
-        self.output = mean
-        return self.output
+                k = n / (2.0 * step)
+                mean[i:i + 3] = p0 * k, p1 * k, p2 * k
+        self.lag_floats = self.tracked_floats = tuple(end)
+        self.output_floats = out = tuple(mean)
+        return out
 
     @property
     def at_rest(self) -> bool:
         """Tracked twist, lag state and output are all exactly zero."""
-        return not (self.tracked.any() or self.lag_state.any() or self.output.any())
+        return not (any(self.tracked_floats) or any(self.lag_floats)
+                    or any(self.output_floats))
 
 
 def _quat_mul_floats(a: list[float], b: list[float]) -> list[float]:
@@ -175,26 +279,44 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                                      np.asarray(b, dtype=float).tolist()))
 
 
-def rotation_error(reference_xyzw: np.ndarray, current_xyzw: np.ndarray) -> np.ndarray:
-    """Rotation vector (rad, base frame) taking ``current`` to ``reference``: log(R_ref R^T)."""
-    cx, cy, cz, cw = np.asarray(current_xyzw, dtype=float).tolist()
-    q = _quat_mul_floats(np.asarray(reference_xyzw, dtype=float).tolist(), [-cx, -cy, -cz, cw])
+def rotation_error_floats(reference_xyzw: list[float],
+                          current_xyzw: list[float]) -> tuple[float, float, float]:
+    """:func:`rotation_error` of two quaternions given as 4 Python floats each."""
+    cx, cy, cz, cw = current_xyzw
+    q = _quat_mul_floats(reference_xyzw, [-cx, -cy, -cz, cw])
     if q[3] < 0.0:
         q = [-v for v in q]  # the short way round
-    v = np.array(q[:3])
-    s = _norm(v)
+    x, y, z = q[0], q[1], q[2]
+    s = _norm3(x, y, z)
     if s < 1e-12:
-        return 2.0 * v
-    return (2.0 * math.atan2(s, q[3]) / s) * v
+        return 2.0 * x, 2.0 * y, 2.0 * z
+    k = 2.0 * math.atan2(s, q[3]) / s
+    return k * x, k * y, k * z
+
+
+def rotation_error(reference_xyzw: np.ndarray, current_xyzw: np.ndarray) -> np.ndarray:
+    """Rotation vector (rad, base frame) taking ``current`` to ``reference``: log(R_ref R^T)."""
+    return np.array(rotation_error_floats(np.asarray(reference_xyzw, dtype=float).tolist(),
+                                          np.asarray(current_xyzw, dtype=float).tolist()))
+
+
+def quat_integrate_floats(q_xyzw: list[float], wx: float, wy: float, wz: float,
+                          dt_s: float) -> list[float]:
+    """:func:`quat_integrate` on Python floats (``q_xyzw``: 4 floats; omega ``wx, wy, wz``)."""
+    n = _norm3(wx, wy, wz)
+    theta = n * dt_s
+    if theta == 0.0:
+        return list(q_xyzw)
+    s = math.sin(theta / 2.0)
+    dq = [wx / n * s, wy / n * s, wz / n * s, math.cos(theta / 2.0)]
+    x, y, z, w = _quat_mul_floats(dq, q_xyzw)
+    # ndarray.dot of 4 elements: the same left-to-right sum (see _norm3).
+    m = math.sqrt(x * x + y * y + z * z + w * w)
+    return [x / m, y / m, z / m, w / m]
 
 
 def quat_integrate(q_xyzw: np.ndarray, omega: np.ndarray, dt_s: float) -> np.ndarray:
     """Orientation after turning at the base-frame angular velocity ``omega`` for ``dt_s``."""
-    n = _norm(omega)
-    theta = n * dt_s
-    if theta == 0.0:
-        return np.asarray(q_xyzw, dtype=float).copy()
-    axis = omega / n
-    dq = np.concatenate([axis * math.sin(theta / 2.0), [math.cos(theta / 2.0)]])
-    out = _quat_mul(dq, np.asarray(q_xyzw, dtype=float))
-    return out / _norm(out)
+    wx, wy, wz = np.asarray(omega, dtype=float).tolist()
+    return np.array(quat_integrate_floats(np.asarray(q_xyzw, dtype=float).tolist(),
+                                          wx, wy, wz, dt_s))
