@@ -76,8 +76,9 @@ class ServiceCore(ABC):
     # -- helpers for subclasses -------------------------------------------------
     def next_seq(self, topic: Topic) -> int:
         """Next sequence number on ``topic`` (0, 1, 2, ... per topic)."""
-        n = self._seq[topic.value]
-        self._seq[topic.value] = n + 1
+        key = topic._value_  # .value without the enum property's lookup (per message)
+        n = self._seq[key]
+        self._seq[key] = n + 1
         return n
 
     def published_counts(self) -> dict[str, int]:

@@ -108,8 +108,18 @@ class Link(Generic[T]):
         if isinstance(latency_window, bool) or not isinstance(latency_window, int) \
                 or latency_window < 1:
             raise ValueError(f"latency_window: {latency_window!r} must be an int >= 1")
+        #: The model (a frozen LinkConfig, fixed for the link's life: its derived
+        #: values are read once, below).
         self.config = config
         self.min_delay_ns = min_delay_ns
+        self._delay_ns = config.delay_ns
+        self._jitter_ns = config.jitter_ns
+        self._jitter = config.jitter_distribution
+        self._dup_p = config.duplicate_probability
+        #: No jitter, no loss, no duplicates: every send schedules one copy at a fixed delay.
+        self._fixed_delay_ns: int | None = max(config.delay_ns, min_delay_ns) \
+            if config.jitter_distribution == "none" and config.loss == "none" \
+            and not config.duplicate_probability > 0 else None
         jitter_rng, loss_rng, dup_rng = rng.spawn(3)
         self._jitter_rng = jitter_rng
         self._loss_rng = loss_rng
@@ -134,17 +144,16 @@ class Link(Generic[T]):
 
     # -- the model ---------------------------------------------------------------
     def _draw_delay_ns(self) -> int:
-        cfg = self.config
-        if cfg.jitter_distribution == "none":
-            return cfg.delay_ns
+        if self._jitter == "none":
+            return self._delay_ns
         e = float(self._jitter_rng.standard_normal())
         if self._latent is None or self._rho == 0.0:
             z = e
         else:
             z = self._rho * self._latent + self._rho_c * e
         self._latent = z
-        v = standard_variate(cfg.jitter_distribution, z)
-        return round(cfg.delay_ns + cfg.jitter_ns * v)
+        v = standard_variate(self._jitter, z)
+        return round(self._delay_ns + self._jitter_ns * v)
 
     def _lost(self) -> bool:
         cfg = self.config
@@ -166,10 +175,12 @@ class Link(Generic[T]):
         return False
 
     def _schedule(self, message: T, now_ns: int, copy: int) -> None:
-        due = now_ns + max(self._draw_delay_ns(), self.min_delay_ns)
-        if self.config.in_order and self._last_due_ns is not None and due < self._last_due_ns:
-            due = self._last_due_ns
-        if self._last_due_ns is None or due > self._last_due_ns:
+        fixed = self._fixed_delay_ns
+        due = now_ns + (max(self._draw_delay_ns(), self.min_delay_ns) if fixed is None else fixed)
+        last_due = self._last_due_ns
+        if self.config.in_order and last_due is not None and due < last_due:
+            due = last_due
+        if last_due is None or due > last_due:
             self._last_due_ns = due
         heapq.heappush(self._heap, (due, self._order, now_ns, copy, message))
         self._order += 1
@@ -186,9 +197,12 @@ class Link(Generic[T]):
             )
         self._last_sent_ns = now_ns
         self.sent += 1
+        if self._fixed_delay_ns is not None:
+            # No loss or duplicate draws to make (the generators are not touched, as below).
+            self._schedule(message, now_ns, 0)
+            return 1
         copies = 1
-        if self.config.duplicate_probability > 0 and \
-                self._dup_rng.random() < self.config.duplicate_probability:
+        if self._dup_p > 0 and self._dup_rng.random() < self._dup_p:
             copies = 2
             self.duplicated += 1
         scheduled = 0
@@ -205,8 +219,15 @@ class Link(Generic[T]):
 
         Order: ascending due time, ties in send order (original before its duplicate).
         """
-        out: list[Delivery[T]] = []
+        return [Delivery(message, sent_ns, due, copy)
+                for due, sent_ns, copy, message in self._pop_due(now_ns)]
+
+    def _pop_due(self, now_ns: int) -> list[tuple[int, int, int, T]]:
+        """(due, sent_ns, copy, message) of every copy due, popped and counted."""
         heap = self._heap
+        if not heap or heap[0][0] > now_ns:
+            return []
+        out: list[tuple[int, int, int, T]] = []
         while heap and heap[0][0] <= now_ns:
             due, _, sent_ns, copy, message = heapq.heappop(heap)
             latency = due - sent_ns
@@ -216,13 +237,16 @@ class Link(Generic[T]):
             self._latency_max = max(self._latency_max, latency)
             self._latency_min = latency if self._latency_min is None \
                 else min(self._latency_min, latency)
-            out.append(Delivery(message, sent_ns, due, copy))
+            out.append((due, sent_ns, copy, message))
         self.delivered += len(out)
         return out
 
     def pop_due(self, now_ns: int) -> list[T]:
         """The messages due at or before ``now_ns``, in delivery order."""
-        return [d.message for d in self.pop_due_deliveries(now_ns)]
+        heap = self._heap
+        if not heap or heap[0][0] > now_ns:
+            return []
+        return [d[3] for d in self._pop_due(now_ns)]
 
     def next_due_ns(self) -> int | None:
         """When the earliest pending copy is due; ``None`` when nothing is pending."""

@@ -70,6 +70,13 @@ def _robot_state(**values: object) -> RobotState:
     return new
 
 
+def _joint_targets(**values: object) -> JointTargets:
+    """``JointTargets(**values)`` given every field, in field order (as _robot_state)."""
+    new: JointTargets = object.__new__(JointTargets)
+    new.__dict__.update(values)
+    return new
+
+
 def _floats(a: np.ndarray) -> tuple[float, ...]:
     # ndarray.tolist() gives float(x) of each float64 element in one C call.
     if type(a) is np.ndarray and a.dtype == np.float64:
@@ -456,7 +463,7 @@ class RobotServerCore(ServiceCore):
                                                 self.kin.velocity_limits)
             self.joint_limited_ticks += int(scale < 1.0)
             qdot_rad_s = _floats(qdot)
-        out.append(Outbound(Topic.JOINT_TARGETS, JointTargets(
+        out.append(Outbound(Topic.JOINT_TARGETS, _joint_targets(
             seq=self.next_seq(Topic.JOINT_TARGETS), stamp_ns=now_ns, source=self.name,
             apply_ns=now_ns, qdot_rad_s=qdot_rad_s)))
         if truth is not None:

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from protocol import RobotState
+from protocol import JointTargets, RobotState
 from services.models import robot_model
 from services.robot_server import IkConfig, PinocchioKinematics, dls_inverse
-from services.robot_server.core import _restamped, _robot_state
+from services.robot_server.core import _joint_targets, _restamped, _robot_state
 from services.robot_server.kinematics import DampedInverse
 from services.robot_server.server import clamp_twist, quat_integrate, rotation_error
 
@@ -99,6 +99,17 @@ def test_restamped_and_direct_robot_state_equal_the_dataclass() -> None:
     assert direct.seq == -1 and direct.stamp_ns == 5  # the original is untouched
     with pytest.raises(dataclasses.FrozenInstanceError):
         moved.seq = 4  # type: ignore[misc]
+
+
+def test_direct_joint_targets_equal_the_dataclass() -> None:
+    assert not hasattr(JointTargets, "__post_init__")
+    fields = dict(seq=2, stamp_ns=5, source="robot_server", apply_ns=5, qdot_rad_s=(0.1, -0.0))
+    assert [f.name for f in dataclasses.fields(JointTargets)] == list(fields)
+    direct = _joint_targets(**fields)
+    ref = JointTargets(**fields)  # type: ignore[arg-type]
+    assert direct == ref and list(direct.__dict__.items()) == list(ref.__dict__.items())
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        direct.seq = 4  # type: ignore[misc]
 
 
 def _quat_mul_numpy(a: np.ndarray, b: np.ndarray) -> np.ndarray:
