@@ -100,9 +100,12 @@ def _rate_limit_floats(current: tuple[float, ...], target: tuple[float, ...] | l
     c0, c1, c2, c3, c4, c5 = current
     d0, d1, d2 = _limit3(target[0] - c0, target[1] - c1, target[2] - c2, max_step)
     d3, d4, d5 = _limit3(target[3] - c3, target[4] - c4, target[5] - c5, max_step)
-    if not (d0 or d1 or d2 or d3 or d4 or d5) \
-            and all(c or math.copysign(1.0, c) > 0.0 for c in current):
-        return current
+    if not (d0 or d1 or d2 or d3 or d4 or d5):
+        cs = math.copysign  # a zero of current must be +0.0 (-0.0 + 0.0 is +0.0)
+        if (c0 or cs(1.0, c0) > 0.0) and (c1 or cs(1.0, c1) > 0.0) \
+                and (c2 or cs(1.0, c2) > 0.0) and (c3 or cs(1.0, c3) > 0.0) \
+                and (c4 or cs(1.0, c4) > 0.0) and (c5 or cs(1.0, c5) > 0.0):
+            return current
     return (c0 + d0, c1 + d1, c2 + d2, c3 + d3, c4 + d4, c5 + d5)
 
 
