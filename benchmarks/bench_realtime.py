@@ -27,7 +27,7 @@ its recording analysed. Printed, per run:
 Target (issue 9): p99 <= 0.5 ms for each service and link.
 
     .venv/bin/python benchmarks/bench_realtime.py [--duration S] [--delays 1,5,50]
-        [--profiles xmate7pro,ur5] [--out DIR]
+        [--profiles xmate7pro,ur5] [--policies rt,nort] [--out DIR]
 """
 
 from __future__ import annotations
@@ -173,32 +173,46 @@ def analyse_recording(path: Path, s: Scenario, *, skip_s: float = 0.5) -> RunFid
     return out
 
 
-def run_case(profile: str, delay_ms: float, duration_s: float, out: Path) -> RunFidelity:
-    """One realtime run of ``profile`` with every link at ``delay_ms``; analysed."""
+def run_case(profile: str, delay_ms: float, duration_s: float, out: Path,
+             policy: str = "rt") -> RunFidelity:
+    """One realtime run of ``profile`` with every link at ``delay_ms``; analysed.
+
+    policy: ``rt`` lets each service ask for SCHED_FIFO, mlockall and affinity (the
+    default of ``forcehil run``); ``nort`` sets FORCEHIL_NO_RT=1, the default scheduler.
+    """
     from services.launch import RunFailed, run_scenario
+
+    if policy == "nort":
+        os.environ["FORCEHIL_NO_RT"] = "1"
+    else:
+        os.environ.pop("FORCEHIL_NO_RT", None)
 
     s = load_profile(profile, [*delay_overrides(delay_ms),
                                f"rig=rt{os.getpid()}{profile}{int(delay_ms)}"],
                      duration_s=duration_s)
-    d = out / f"{profile}_{delay_ms:g}ms"
+    d = out / f"{profile}_{delay_ms:g}ms_{policy}"
     load0 = os.getloadavg()[0]
     try:
         m = run_scenario(s, "realtime", d, quiet=True)
     except RunFailed as exc:
         r = RunFidelity(profile, delay_ms, notes=[f"run failed: {str(exc)[:300]}"])
+        r.profile = f"{profile} {policy}"
         return r
     r = analyse_recording(d / "recording.mcap", s)
-    r.profile, r.delay_ms = profile, delay_ms
+    r.profile, r.delay_ms = f"{profile} {policy}", delay_ms
     r.rtf = float(m.get("rtf") or math.nan)
     r.loadavg = max(load0, os.getloadavg()[0])
     return r
 
 
 def run(duration_s: float = 10.0, delays: Sequence[float] = (1.0, 5.0, 50.0),
-        profiles: Sequence[str] = PROFILES, out: Path | None = None) -> list[RunFidelity]:
-    """Every (profile, delay) case, one after the other (never two rigs at once)."""
+        profiles: Sequence[str] = PROFILES, out: Path | None = None,
+        policies: Sequence[str] = ("rt",)) -> list[RunFidelity]:
+    """Every (profile, delay, policy) case, one after the other (never two rigs at once);
+    the policies of one case alternate, so they see the same machine."""
     base = out if out is not None else Path(tempfile.mkdtemp(prefix="bench_realtime_"))
-    return [run_case(p, d, duration_s, base) for p in profiles for d in delays]
+    return [run_case(p, d, duration_s, base, pol) for p in profiles for d in delays
+            for pol in policies]
 
 
 def _ms(x: float) -> str:
@@ -259,12 +273,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="configured link delays, ms (1 = the one-step floor)")
     ap.add_argument("--profiles", default=",".join(PROFILES))
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--policies", default="rt",
+                    help="rt (SCHED_FIFO, mlockall, affinity where permitted) and/or nort "
+                    "(FORCEHIL_NO_RT=1), comma-separated; several alternate per case")
     a = ap.parse_args(argv)
     delays = [float(x) for x in a.delays.split(",") if x]
     profiles = [p for p in a.profiles.split(",") if p]
     print(f"# realtime fidelity: nproc {os.cpu_count()}, {_cpu_model()}, "
           f"{a.duration:g} s per run", flush=True)
-    res = run(a.duration, delays, profiles, a.out)
+    policies = [p for p in a.policies.split(",") if p in ("rt", "nort")] or ["rt"]
+    res = run(a.duration, delays, profiles, a.out, policies)
     print(format_tables(res))
     return 0
 
