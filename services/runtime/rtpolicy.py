@@ -20,7 +20,13 @@ import ctypes.util
 import os
 from dataclasses import dataclass
 
-__all__ = ["DEFAULT_PRIORITIES", "RealtimePolicy", "apply_policy", "policy_for"]
+__all__ = [
+    "DEFAULT_PRIORITIES",
+    "MIN_CPUS_FOR_FIFO",
+    "RealtimePolicy",
+    "apply_policy",
+    "policy_for",
+]
 
 #: SCHED_FIFO priority per service (1..99; higher runs first).
 DEFAULT_PRIORITIES: dict[str, int] = {
@@ -29,6 +35,12 @@ DEFAULT_PRIORITIES: dict[str, int] = {
 }
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 ENV_DISABLE = "FORCEHIL_NO_RT"
+ENV_FORCE = "FORCEHIL_RT"
+#: SCHED_FIFO by default only with more CPUs than this: on two cores, five FIFO
+#: processes that spin before their deadlines starve everything else of the rig
+#: (measured: a SCHED_OTHER publisher beside a realtime default rig fell 1 s behind,
+#: and veth hops between namespaces went from < 20 ms to 30-40 ms at the median).
+MIN_CPUS_FOR_FIFO = 2
 
 
 @dataclass(frozen=True)
@@ -51,23 +63,30 @@ class RealtimePolicy:
             raise ValueError(f"cpus: {self.cpus} must be CPU numbers >= 0, or None")
 
 
-def policy_for(service: str, env: dict[str, str] | None = None) -> RealtimePolicy:
-    """The policy of ``service``: FIFO at its priority, memory locked, all CPUs but the
-    first for the time-stamping services on a machine with more than two (the first
-    keeps the launcher and the OS). ``FORCEHIL_NO_RT=1`` asks for none of it."""
+def policy_for(service: str, env: dict[str, str] | None = None,
+               cpu_count: int | None = None) -> RealtimePolicy:
+    """The policy of ``service``: memory locked; on a machine with more than
+    :data:`MIN_CPUS_FOR_FIFO` CPUs, FIFO at its priority and all CPUs but the first
+    for the time-stamping services (the first keeps the launcher and the OS).
+    ``FORCEHIL_RT=1`` asks for FIFO on any machine, ``FORCEHIL_NO_RT=1`` for nothing."""
     e = os.environ if env is None else env
     if e.get(ENV_DISABLE, "") not in ("", "0"):
         return RealtimePolicy()
-    n = os.cpu_count() or 1
+    n = cpu_count if cpu_count is not None else (os.cpu_count() or 1)
+    forced = e.get(ENV_FORCE, "") not in ("", "0")
+    fifo = forced or n > MIN_CPUS_FOR_FIFO
     cpus = tuple(range(1, n)) if n > 2 and service in ("ft_sensor", "robot_server") else None
-    return RealtimePolicy(priority=DEFAULT_PRIORITIES.get(service, 30), lock_memory=True,
-                          cpus=cpus)
+    return RealtimePolicy(priority=DEFAULT_PRIORITIES.get(service, 30) if fifo else None,
+                          lock_memory=True, cpus=cpus)
 
 
 def apply_policy(policy: RealtimePolicy) -> str:
     """Ask for ``policy`` for this process; one line saying what was granted and what fell
     back, and why. Never raises for a refusal: the run goes on with the default."""
     got: list[str] = []
+    if policy.priority is None and policy.lock_memory:
+        got.append(f"default scheduler (SCHED_FIFO only with more than {MIN_CPUS_FOR_FIFO} "
+                   f"CPUs, or {ENV_FORCE}=1)")
     if policy.priority is not None:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(policy.priority))

@@ -13,9 +13,12 @@ from services.runtime.rtpolicy import DEFAULT_PRIORITIES, RealtimePolicy, apply_
 
 
 def test_policy_per_service_and_opt_out() -> None:
-    p = policy_for("ft_sensor", env={})
+    p = policy_for("ft_sensor", env={}, cpu_count=8)
     assert p.priority == DEFAULT_PRIORITIES["ft_sensor"] > DEFAULT_PRIORITIES["plant"]
-    assert p.lock_memory
+    assert p.lock_memory and p.cpus == tuple(range(1, 8))
+    # two CPUs: no FIFO unless forced (it would starve the rest of the rig)
+    assert policy_for("ft_sensor", env={}, cpu_count=2).priority is None
+    assert policy_for("ft_sensor", env={"FORCEHIL_RT": "1"}, cpu_count=2).priority == 45
     assert policy_for("robot_server", env={"FORCEHIL_NO_RT": "1"}) == RealtimePolicy()
     assert apply_policy(RealtimePolicy()).endswith("none asked (FORCEHIL_NO_RT)")
 
