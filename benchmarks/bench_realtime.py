@@ -174,18 +174,21 @@ def analyse_recording(path: Path, s: Scenario, *, skip_s: float = 0.5) -> RunFid
 
 
 def run_case(profile: str, delay_ms: float, duration_s: float, out: Path,
-             policy: str = "rt") -> RunFidelity:
+             policy: str = "default") -> RunFidelity:
     """One realtime run of ``profile`` with every link at ``delay_ms``; analysed.
 
-    policy: ``rt`` lets each service ask for SCHED_FIFO, mlockall and affinity (the
-    default of ``forcehil run``); ``nort`` sets FORCEHIL_NO_RT=1, the default scheduler.
+    policy: ``rt`` sets FORCEHIL_RT=1 (SCHED_FIFO, mlockall and affinity even on two
+    CPUs); ``nort`` sets FORCEHIL_NO_RT=1 (none of it); ``default`` sets neither (what
+    ``forcehil run`` does: FIFO only with more than two CPUs).
     """
     from services.launch import RunFailed, run_scenario
 
+    os.environ.pop("FORCEHIL_NO_RT", None)
+    os.environ.pop("FORCEHIL_RT", None)
     if policy == "nort":
         os.environ["FORCEHIL_NO_RT"] = "1"
-    else:
-        os.environ.pop("FORCEHIL_NO_RT", None)
+    elif policy == "rt":
+        os.environ["FORCEHIL_RT"] = "1"
 
     s = load_profile(profile, [*delay_overrides(delay_ms),
                                f"rig=rt{os.getpid()}{profile}{int(delay_ms)}"],
@@ -207,7 +210,7 @@ def run_case(profile: str, delay_ms: float, duration_s: float, out: Path,
 
 def run(duration_s: float = 10.0, delays: Sequence[float] = (1.0, 5.0, 50.0),
         profiles: Sequence[str] = PROFILES, out: Path | None = None,
-        policies: Sequence[str] = ("rt",)) -> list[RunFidelity]:
+        policies: Sequence[str] = ("default",)) -> list[RunFidelity]:
     """Every (profile, delay, policy) case, one after the other (never two rigs at once);
     the policies of one case alternate, so they see the same machine."""
     base = out if out is not None else Path(tempfile.mkdtemp(prefix="bench_realtime_"))
@@ -273,15 +276,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="configured link delays, ms (1 = the one-step floor)")
     ap.add_argument("--profiles", default=",".join(PROFILES))
     ap.add_argument("--out", type=Path, default=None)
-    ap.add_argument("--policies", default="rt",
-                    help="rt (SCHED_FIFO, mlockall, affinity where permitted) and/or nort "
-                    "(FORCEHIL_NO_RT=1), comma-separated; several alternate per case")
+    ap.add_argument("--policies", default="default",
+                    help="default (forcehil run's), rt (FORCEHIL_RT=1: SCHED_FIFO even on two "
+                    "CPUs) and/or nort (FORCEHIL_NO_RT=1), comma-separated; they alternate")
     a = ap.parse_args(argv)
     delays = [float(x) for x in a.delays.split(",") if x]
     profiles = [p for p in a.profiles.split(",") if p]
     print(f"# realtime fidelity: nproc {os.cpu_count()}, {_cpu_model()}, "
           f"{a.duration:g} s per run", flush=True)
-    policies = [p for p in a.policies.split(",") if p in ("rt", "nort")] or ["rt"]
+    policies = [p for p in a.policies.split(",") if p in ("default", "rt", "nort")] or ["default"]
     res = run(a.duration, delays, profiles, a.out, policies)
     print(format_tables(res))
     return 0
