@@ -65,9 +65,9 @@ class RealtimePolicy:
 
 def policy_for(service: str, env: dict[str, str] | None = None,
                cpu_count: int | None = None) -> RealtimePolicy:
-    """The policy of ``service``: memory locked; on a machine with more than
-    :data:`MIN_CPUS_FOR_FIFO` CPUs, FIFO at its priority and all CPUs but the first
-    for the time-stamping services (the first keeps the launcher and the OS).
+    """The policy of ``service``: on a machine with more than :data:`MIN_CPUS_FOR_FIFO`
+    CPUs, FIFO at its priority, memory locked, and all CPUs but the first for the
+    time-stamping services (the first keeps the launcher and the OS); none on two.
     ``FORCEHIL_RT=1`` asks for FIFO on any machine, ``FORCEHIL_NO_RT=1`` for nothing."""
     e = os.environ if env is None else env
     if e.get(ENV_DISABLE, "") not in ("", "0"):
@@ -76,17 +76,19 @@ def policy_for(service: str, env: dict[str, str] | None = None,
     forced = e.get(ENV_FORCE, "") not in ("", "0")
     fifo = forced or n > MIN_CPUS_FOR_FIFO
     cpus = tuple(range(1, n)) if n > 2 and service in ("ft_sensor", "robot_server") else None
+    # mlockall goes with FIFO: on two CPUs locking every page of five PyBullet and
+    # pinocchio processes made a 4 s realtime run miss its command watchdog (flaky).
     return RealtimePolicy(priority=DEFAULT_PRIORITIES.get(service, 30) if fifo else None,
-                          lock_memory=True, cpus=cpus)
+                          lock_memory=fifo, cpus=cpus)
 
 
 def apply_policy(policy: RealtimePolicy) -> str:
     """Ask for ``policy`` for this process; one line saying what was granted and what fell
     back, and why. Never raises for a refusal: the run goes on with the default."""
     got: list[str] = []
-    if policy.priority is None and policy.lock_memory:
-        got.append(f"default scheduler (SCHED_FIFO only with more than {MIN_CPUS_FOR_FIFO} "
-                   f"CPUs, or {ENV_FORCE}=1)")
+    if policy == RealtimePolicy() and os.environ.get(ENV_DISABLE, "") in ("", "0"):
+        return (f"realtime policy: default scheduler, memory not locked (SCHED_FIFO and "
+                f"mlockall only with more than {MIN_CPUS_FOR_FIFO} CPUs, or {ENV_FORCE}=1)")
     if policy.priority is not None:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(policy.priority))

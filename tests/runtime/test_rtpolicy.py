@@ -12,15 +12,18 @@ import pytest
 from services.runtime.rtpolicy import DEFAULT_PRIORITIES, RealtimePolicy, apply_policy, policy_for
 
 
-def test_policy_per_service_and_opt_out() -> None:
+def test_policy_per_service_and_opt_out(monkeypatch: pytest.MonkeyPatch) -> None:
     p = policy_for("ft_sensor", env={}, cpu_count=8)
     assert p.priority == DEFAULT_PRIORITIES["ft_sensor"] > DEFAULT_PRIORITIES["plant"]
     assert p.lock_memory and p.cpus == tuple(range(1, 8))
     # two CPUs: no FIFO unless forced (it would starve the rest of the rig)
-    assert policy_for("ft_sensor", env={}, cpu_count=2).priority is None
+    assert policy_for("ft_sensor", env={}, cpu_count=2) == RealtimePolicy()
     assert policy_for("ft_sensor", env={"FORCEHIL_RT": "1"}, cpu_count=2).priority == 45
     assert policy_for("robot_server", env={"FORCEHIL_NO_RT": "1"}) == RealtimePolicy()
+    monkeypatch.setenv("FORCEHIL_NO_RT", "1")
     assert apply_policy(RealtimePolicy()).endswith("none asked (FORCEHIL_NO_RT)")
+    monkeypatch.delenv("FORCEHIL_NO_RT")
+    assert "only with more than 2 CPUs" in apply_policy(RealtimePolicy())
 
 
 @pytest.mark.parametrize("bad", [0, 100])
