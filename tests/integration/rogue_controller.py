@@ -14,37 +14,28 @@ Every sample is answered (``in_reply_to``), so lockstep never waits on it.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import threading
 import time
+from pathlib import Path
 
 import msgpack
 import zenoh
 
+# The session as PROTOCOL.md describes it, shared with the other test controllers.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "support" / "controllers"))
+from wire import open_session
+
 KP, KI, B_P = 0.4, 0.8, 15000.0
 REGULATE_S, DIVE_S, ZERO_S = 3.0, 2.0, 1.5
-
-
-def _config() -> zenoh.Config:
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps(os.environ.get("FORCEHIL_ZENOH_MODE", "peer")))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("scouting/delay", "0")
-    connect = [e for e in os.environ.get("FORCEHIL_ZENOH_CONNECT", "").split(",") if e]
-    listen = [e for e in os.environ.get("FORCEHIL_ZENOH_LISTEN", "").split(",") if e]
-    if connect:
-        conf.insert_json5("connect/endpoints", json.dumps(connect))
-    conf.insert_json5("listen/endpoints", json.dumps(listen))
-    return conf
 
 
 def main() -> int:
     v_dive, accel_dive = float(sys.argv[1]), float(sys.argv[2])
     rig = os.environ.get("FORCEHIL_RIG", "default")
     f_d = float(os.environ.get("FORCEHIL_DESIRED_FORCE_N", "10"))
-    session = zenoh.open(_config())
+    session = open_session()
     prefix = f"forcehil/{rig}"
     pub = session.declare_publisher(f"{prefix}/robot/command",
                                     congestion_control=zenoh.CongestionControl.BLOCK)
