@@ -271,19 +271,47 @@ class ServiceProcess:
         return "\n".join(lines[-n:])
 
 
-def spawn(name: str, cmd: Sequence[str] | str, logs: Path, env: Mapping[str, str]
-          ) -> ServiceProcess:
-    """Start service ``name`` with its output in ``logs/<name>.log``: an argv as given, a
-    user's command line by :func:`start_command`. Raises ``OSError`` naming the program."""
+def spawn(name: str, cmd: Sequence[str] | str, logs: Path, env: Mapping[str, str],
+          into: list[ServiceProcess]) -> ServiceProcess:
+    """Start service ``name`` with its output in ``logs/<name>.log`` and append it to
+    ``into``: an argv as given, a user's command line by :func:`start_command`.
+    Raises ``OSError`` naming the program.
+
+    A SIGINT or SIGTERM arriving meanwhile is held until the child is in ``into``:
+    raised between the fork and the append, it would leave a child nobody stops.
+    """
     log_path = logs / f"{name}.log"
     log = log_path.open("wb")
+    with deferred_interrupts():
+        try:
+            popen = start_command(cmd, env, log) if isinstance(cmd, str) else \
+                start_argv(cmd, env, log)
+        except OSError:
+            log.close()
+            raise
+        proc = ServiceProcess(name, popen, log_path, log)
+        into.append(proc)
+    return proc
+
+
+@contextlib.contextmanager
+def deferred_interrupts() -> Iterator[None]:
+    """SIGINT and SIGTERM held for the block and handed on after it (main thread only;
+    elsewhere a no-op, since only the main thread runs Python signal handlers)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    old = {s: signal.signal(s, lambda signum, _frame: pending.append(signum))
+           for s in _STOP_SIGNALS}
     try:
-        popen = start_command(cmd, env, log) if isinstance(cmd, str) else \
-            start_argv(cmd, env, log)
-    except OSError:
-        log.close()
-        raise
-    return ServiceProcess(name, popen, log_path, log)
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        if pending:
+            # Through the handler that was in place, whatever it is (SIG_DFL included).
+            signal.raise_signal(pending[0])
 
 
 def stop_all(procs: Sequence[ServiceProcess], grace_s: float = 5.0) -> None:

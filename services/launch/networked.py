@@ -181,8 +181,7 @@ class _Rig:
         cmd = child_command(name, self.out / "scenario.resolved.yaml", self.runtime, self.s.rig,
                             self.topo.listen_for(), list(self.topo.connect),
                             self.topo.child_mode, **kw)
-        self.procs.append(spawn(name, cmd, self.logs, role_env(self.env, self.net.cfg_file,
-                                                               name)))
+        spawn(name, cmd, self.logs, role_env(self.env, self.net.cfg_file, name), self.procs)
 
     def start_children(self) -> None:
         self.logs.mkdir(parents=True, exist_ok=True)
@@ -197,7 +196,7 @@ class _Rig:
                                  self.topo.connect, self.topo.listen_for(), self.net.cfg_file,
                                  self.out / "scenario.resolved.yaml")
             try:
-                self.procs.append(spawn("controller", self.controller_cmd, self.logs, env))
+                spawn("controller", self.controller_cmd, self.logs, env, self.procs)
             except OSError as exc:
                 raise RunFailed(f"controller: {exc}") from None
 

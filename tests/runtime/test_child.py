@@ -14,9 +14,12 @@ import pytest
 
 from services.launch.children import (
     InterruptiblePool,
+    ServiceProcess,
     command_argv,
     group_alive,
+    spawn,
     start_command,
+    stop_all,
     stop_group,
 )
 
@@ -139,3 +142,26 @@ def test_an_idle_worker_ignores_sigint(tmp_path: Path) -> None:
         assert pool.submit(_task, str(tmp_path / "y"), 0.0).result(timeout=20) == "done"
     finally:
         pool.shutdown(wait=True)
+
+
+def test_a_signal_during_spawn_waits_until_the_child_is_registered(tmp_path: Path) -> None:
+    # The CI failure this guards against: SIGTERM landing between a child's fork and
+    # its append to the rig's list left a controller that nobody stopped.
+    procs: list[ServiceProcess] = []
+    env = dict(os.environ)
+    original = subprocess.Popen.__init__
+
+    def signalled_popen(self: subprocess.Popen[bytes], *a: object, **kw: object) -> None:
+        original(self, *a, **kw)  # type: ignore[arg-type]
+        os.kill(os.getpid(), signal.SIGINT)  # the interrupt lands right after the fork
+
+    subprocess.Popen.__init__ = signalled_popen  # type: ignore[method-assign]
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            spawn("sleeper", [sys.executable, "-c", "import time; time.sleep(60)"],
+                  tmp_path, env, procs)
+    finally:
+        subprocess.Popen.__init__ = original  # type: ignore[method-assign]
+        stop_all(procs, grace_s=2.0)
+    assert [p.name for p in procs] == ["sleeper"]
+    assert not group_alive(procs[0].popen.pid)
