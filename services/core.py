@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 from protocol import DecodeError, Event, Message, Topic
 
-__all__ = ["CORE_NAMES", "DEFAULT_MAX_PASSES", "EMULATOR_CORES", "SERVICE_ORDER", "Outbound",
-           "ServiceCore"]
+__all__ = ["CORE_NAMES", "DEFAULT_MAX_PASSES", "EMULATOR_CORES", "EMULATOR_PROCESS",
+           "SERVICE_ORDER", "Outbound", "ServiceCore"]
 
 #: Deterministic order of services handling events at the same instant.
 SERVICE_ORDER: tuple[str, ...] = ("plant", "ft_sensor", "robot_server", "controller", "recorder")
@@ -29,6 +29,9 @@ SERVICE_ORDER: tuple[str, ...] = ("plant", "ft_sensor", "robot_server", "control
 CORE_NAMES: tuple[str, ...] = SERVICE_ORDER[:4]
 #: The emulated hardware: what a lockstep run hosts beside its clock master.
 EMULATOR_CORES: tuple[str, ...] = CORE_NAMES[:3]
+#: The one process that hosts :data:`EMULATOR_CORES` in realtime when asked to
+#: (``forcehil run --runtime realtime --shared-emulator``, ``forcehil service emulator``).
+EMULATOR_PROCESS = "emulator"
 #: Same-instant passes after which a runtime reports a cascade (cores that keep
 #: re-activating each other) instead of looping on.
 DEFAULT_MAX_PASSES = 64

@@ -45,7 +45,7 @@ def _add_cluster_args(p: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     # Long: one declaration per subcommand, in --help order; read top to bottom.
     from services.apps.zenoh_flags import add_zenoh_args
-    from services.core import SERVICE_ORDER
+    from services.core import EMULATOR_PROCESS, SERVICE_ORDER
 
     parser = argparse.ArgumentParser(
         prog="forcehil",
@@ -78,6 +78,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="lockstep: plant, ft_sensor and robot_server each in its own process too "
         "(default: they share the launcher's process, only the controller is remote; "
         "same recording, faster)",
+    )
+    p.add_argument(
+        "--shared-emulator",
+        action="store_true",
+        help="realtime: plant, ft_sensor and robot_server in one process (one clock, one "
+        "spin, in-memory hand-over; for small machines; default: one process each)",
     )
     _add_scenario_args(p)
     add_zenoh_args(p)
@@ -182,7 +188,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="run one service process (used by the launcher)",
         description="Run one service core in this process over Zenoh.",
     )
-    p.add_argument("name", choices=[*SERVICE_ORDER, "clock"])
+    p.add_argument("name", choices=[*SERVICE_ORDER, EMULATOR_PROCESS, "clock"],
+                   help=f"a service; {EMULATOR_PROCESS}: plant, ft_sensor and robot_server in "
+                   "this one process (realtime)")
     p.add_argument(
         "--scenario", default=None, help="scenario name or file (default: $FORCEHIL_SCENARIO)"
     )

@@ -37,7 +37,7 @@ def run_command(args: argparse.Namespace) -> int:
     try:
         m = run_scenario(s, args.runtime, args.out, controller_cmd=args.controller,
                          quiet=args.quiet, net=network_options(args),
-                         separate=args.separate_processes)
+                         separate=args.separate_processes, shared=args.shared_emulator)
     except RunFailed as exc:
         print(f"forcehil run: failed: {exc}", file=sys.stderr)
         return 1

@@ -11,7 +11,10 @@ process beside the clock master, so only the controller's rounds cost Zenoh
 hops; the controller (built-in, or the user's ``controller_cmd`` behind an
 :class:`~services.runtime.external.ExternalController`) and the recorder are
 processes of their own. ``separate`` gives every service its own process in
-lockstep too, as realtime always does (same recording, slower).
+lockstep too, as realtime does by default (same recording, slower). Realtime
+with ``shared`` hosts the emulated hardware in one child process
+(:data:`~services.core.EMULATOR_PROCESS`, a
+:class:`~services.runtime.realtime_group.RealtimeGroup`).
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from protocol import DecodeError, Event, Topic, WrenchSample, decode, key, rig_k
 from services.assembly import build_core
 from services.config.scenario import Scenario
 from services.controller.core import ControllerCore
-from services.core import EMULATOR_CORES
+from services.core import EMULATOR_CORES, EMULATOR_PROCESS
 from services.launch.children import ServiceProcess, group_alive, spawn, stop_all
 from services.launch.control import (
     publish_start,
@@ -157,7 +160,8 @@ class _Rig:
     """One networked run in progress: its children, its session, its liveliness view."""
 
     def __init__(self, s: Scenario, runtime: str, out: Path, controller_cmd: str | None,
-                 net: NetworkOptions, separate: bool, progress: _Progress) -> None:
+                 net: NetworkOptions, separate: bool, progress: _Progress,
+                 shared: bool = False) -> None:
         self.s = s
         self.runtime = runtime
         self.out = out
@@ -166,6 +170,8 @@ class _Rig:
         self.net = net
         self.topo = _topology(net)
         self.hosted = runtime == "lockstep" and not separate
+        #: realtime: the emulated hardware in one child process
+        self.shared = runtime == "realtime" and shared
         self.progress = progress
         self.procs: list[ServiceProcess] = []
         self.logs = out / "logs"
@@ -190,7 +196,10 @@ class _Rig:
         if not self.watcher.wait_for(["recorder"], 60.0):
             raise RunFailed(f"recorder not alive within 60 s:\n{self.procs[0].tail()}")
         for name in self.names:
-            self._start(name)
+            if not (self.shared and name in EMULATOR_CORES):
+                self._start(name)
+        if self.shared:
+            self._start(EMULATOR_PROCESS)
         if self.controller_cmd is not None:
             env = controller_env(self.env, self.s, self.runtime, self.topo.child_mode,
                                  self.topo.connect, self.topo.listen_for(), self.net.cfg_file,
@@ -211,7 +220,9 @@ class _Rig:
         processes has exited: a controller that dies at start-up is reported at once,
         with its log, instead of after the whole wait."""
         deadline = time.monotonic() + timeout_s
-        watched = [p for p in self.procs if p.name in names]
+        # The shared emulator's process carries the tokens of the cores it hosts.
+        watched = [p for p in self.procs if p.name in names or (
+            p.name == EMULATOR_PROCESS and set(names) & set(EMULATOR_CORES))]
         while True:
             if self.watcher.wait_for(list(names),
                                      min(0.2, max(0.0, deadline - time.monotonic()))):
@@ -391,7 +402,7 @@ class _Rig:
 
 def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str | None,
                   quiet: bool, net: NetworkOptions | None = None,
-                  separate: bool = False) -> dict[str, Any]:
+                  separate: bool = False, shared: bool = False) -> dict[str, Any]:
     """Run ``s`` across processes (see the module docstring); returns the metrics.
 
     Raises :class:`RunFailed` when the run did not complete (the outputs of what
@@ -404,7 +415,8 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
                         "against the hosted emulator (the default lockstep), which delivers "
                         "its replies at the instants the built-in controller's would be")
     progress = _Progress(s, not quiet)
-    rig = _Rig(s, runtime, out, controller_cmd, net or NetworkOptions(), separate, progress)
+    rig = _Rig(s, runtime, out, controller_cmd, net or NetworkOptions(), separate, progress,
+               shared)
     t_start = time.monotonic()
     failure: str | None = None
     try:

@@ -61,11 +61,13 @@ def run_scenario(
     quiet: bool = True,
     net: NetworkOptions | None = None,
     separate: bool = False,
+    shared: bool = False,
 ) -> dict[str, Any]:
     """Run ``s`` and write recording.mcap, metrics.json, force.png (and logs) to ``out_dir``.
 
     ``separate``: lockstep with every service in its own process (by default the
-    emulated hardware shares the launcher's process; realtime always separates).
+    emulated hardware shares the launcher's process). ``shared``: realtime with the
+    emulated hardware in one process (by default one process per service).
     Returns the metrics dict. Raises :class:`RunFailed` when the run did not
     complete, and before anything is written when the request cannot run.
     """
@@ -74,13 +76,16 @@ def run_scenario(
     if runtime == "inprocess" and controller_cmd:
         raise RunFailed("--controller needs a networked runtime (lockstep or realtime): "
                         "in-process runs every core in this one process")
+    if shared and runtime != "realtime":
+        raise RunFailed("--shared-emulator is realtime's: lockstep shares the emulated "
+                        "hardware already (unless --separate-processes), in-process all cores")
     out = Path(out_dir) if out_dir is not None else default_out_dir(s)
     out.mkdir(parents=True, exist_ok=True)
     (out / "scenario.resolved.yaml").write_text(dump_scenario(s), encoding="utf-8")
     if runtime == "inprocess":
         return _run_inprocess(s, out, quiet)
     return run_networked(s, runtime, out, controller_cmd=controller_cmd, quiet=quiet,
-                         net=net, separate=separate)
+                         net=net, separate=separate, shared=shared)
 
 
 #: A realtime service whose timers fire later than this at p99 did not keep the

@@ -10,21 +10,42 @@ fidelity: timer lateness, achieved periods against the grid, overruns.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import zenoh
 
 from protocol import ClockTick, DecodeError, Message, Topic
 from services.core import ServiceCore
-from services.runtime.host import HostError, HostOptions, ServiceHost, Stopped, percentile
+from services.runtime.host import (
+    HostError,
+    HostOptions,
+    Inbox,
+    ServiceHost,
+    Stopped,
+    percentile,
+)
 from services.runtime.zenoh_session import LivelinessWatcher
 
-__all__ = ["SPIN_NS", "START_T0_KEY", "START_UNTIL_KEY", "RealtimeHost"]
+__all__ = ["SPIN_NS", "START_T0_KEY", "START_UNTIL_KEY", "RealtimeHost", "wait_until_due"]
 
 #: sleep until this long before a deadline, then spin (notes/zenoh.md)
 SPIN_NS = 200_000
 #: Manifest keys of the realtime start tick (``ClockTick`` round 0).
 START_T0_KEY = "t0_monotonic_ns"
 START_UNTIL_KEY = "until_ns"
+
+
+def wait_until_due(inbox: Inbox, arrived: Callable[[], bool], wakeup_ns: int | None,
+                   until_ns: int | None, now: Callable[[], int]) -> None:
+    """(``inbox.cond`` held.) Sleep until :data:`SPIN_NS` before ``wakeup_ns``, an arrival
+    (``arrived()``) or a stop; bounded by ``until_ns`` and a 1 s ceiling per wait."""
+    while not arrived() and not inbox.stop:
+        left = (wakeup_ns if wakeup_ns is not None else now() + 1_000_000_000) - now() - SPIN_NS
+        if until_ns is not None:
+            left = min(left, until_ns - now())
+        if left <= 0:
+            return
+        inbox.cond.wait(min(left, 1_000_000_000) / 1e9)
 
 
 class RealtimeHost(ServiceHost):
@@ -93,15 +114,7 @@ class RealtimeHost(ServiceHost):
         while True:
             w = core.next_wakeup_ns()
             with inbox.cond:
-                # Sleep until the deadline minus SPIN_NS or a message; bounded by
-                # the stop flag, `until` and a 1 s ceiling per wait.
-                while not inbox.stream and not inbox.stop:
-                    left = (w if w is not None else now() + 1_000_000_000) - now() - SPIN_NS
-                    if until is not None:
-                        left = min(left, until - now())
-                    if left <= 0:
-                        break
-                    inbox.cond.wait(min(left, 1_000_000_000) / 1e9)
+                wait_until_due(inbox, lambda: bool(inbox.stream), w, until, now)
                 if inbox.stop:
                     return
                 items, inbox.stream = inbox.stream, []

@@ -30,8 +30,8 @@ __all__ = [
 
 #: SCHED_FIFO priority per service (1..99; higher runs first).
 DEFAULT_PRIORITIES: dict[str, int] = {
-    "ft_sensor": 45, "robot_server": 45, "controller": 40, "plant": 35, "recorder": 20,
-    "clock": 20,
+    "ft_sensor": 45, "robot_server": 45, "emulator": 45, "controller": 40, "plant": 35,
+    "recorder": 20, "clock": 20,
 }
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 ENV_DISABLE = "FORCEHIL_NO_RT"
@@ -75,7 +75,8 @@ def policy_for(service: str, env: dict[str, str] | None = None,
     n = cpu_count if cpu_count is not None else (os.cpu_count() or 1)
     forced = e.get(ENV_FORCE, "") not in ("", "0")
     fifo = forced or n > MIN_CPUS_FOR_FIFO
-    cpus = tuple(range(1, n)) if n > 2 and service in ("ft_sensor", "robot_server") else None
+    timestamping = service in ("ft_sensor", "robot_server", "emulator")
+    cpus = tuple(range(1, n)) if n > 2 and timestamping else None
     # mlockall goes with FIFO: on two CPUs locking every page of five PyBullet and
     # pinocchio processes made a 4 s realtime run miss its command watchdog (flaky).
     return RealtimePolicy(priority=DEFAULT_PRIORITIES.get(service, 30) if fifo else None,

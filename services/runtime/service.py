@@ -15,10 +15,11 @@ from typing import Literal
 import zenoh
 
 from services.config.scenario import Scenario
-from services.core import ServiceCore
+from services.core import EMULATOR_CORES, EMULATOR_PROCESS, ServiceCore
 from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S, HostOptions, ServiceHost
 from services.runtime.lockstep_host import LockstepHost
 from services.runtime.realtime import RealtimeHost
+from services.runtime.realtime_group import RealtimeGroup
 from services.runtime.rtpolicy import apply_policy, policy_for
 from services.runtime.zenoh_session import ZenohOptions, open_session
 
@@ -47,14 +48,24 @@ def run_core(name: str, s: Scenario, runtime: Literal["lockstep", "realtime"],
     """Host core ``name`` of ``s`` until the run ends; returns the exit status.
 
     Realtime without ``t0_ns`` waits for the supervisor's start tick, which
-    carries the rig's time 0.
+    carries the rig's time 0. ``name`` :data:`~services.core.EMULATOR_PROCESS`
+    (realtime only) hosts the plant, sensor and robot server together in a
+    :class:`~services.runtime.realtime_group.RealtimeGroup`.
     """
     # Imported here, not at the top: building a core loads pinocchio or PyBullet
     # (seconds on a cold machine), and the recorder process and the tests' toy hosts
     # use this module's light helpers without any core of a scenario.
     from services.assembly import build_core
 
-    core = build_core(name, s, runtime)
+    if name == EMULATOR_PROCESS and runtime != "realtime":
+        raise ValueError(f"service {EMULATOR_PROCESS!r} is realtime's: lockstep hosts the "
+                         "emulated hardware beside its clock master")
+    if name == EMULATOR_PROCESS:
+        # Built as for simulated time: the plant hands its truth to the sensor and the
+        # robot server in memory at their own instants, so it need not publish every step.
+        cores = [build_core(n, s, "inprocess") for n in EMULATOR_CORES]
+    else:
+        cores = [build_core(name, s, runtime)]
     opts = HostOptions(
         rig=s.rig,
         runtime=runtime,
@@ -67,6 +78,10 @@ def run_core(name: str, s: Scenario, runtime: Literal["lockstep", "realtime"],
         # Before the session opens: its threads inherit the scheduling policy.
         print(apply_policy(policy_for(name)), file=sys.stderr, flush=True)
     with open_session(zenoh_options) as session:
-        host = make_host(core, session, opts)
+        host: ServiceHost | RealtimeGroup
+        if name == EMULATOR_PROCESS:
+            host = RealtimeGroup(cores, session, opts)
+        else:
+            host = make_host(cores[0], session, opts)
         on_stop_signals(host.request_stop)
         return host.run()

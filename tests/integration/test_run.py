@@ -90,6 +90,24 @@ def test_realtime_run_reports_timing(tmp_path: Path) -> None:
     assert periods is not None
 
 
+def test_realtime_shared_emulator_is_one_process_with_every_service_timed(
+        tmp_path: Path) -> None:
+    s = small(1.5)
+    m = run_scenario(s, "realtime", tmp_path, shared=True)
+    # one child for the emulated hardware; each core still reports its own timing
+    assert sorted(m["service_exit_codes"]) == ["controller", "emulator", "recorder"]
+    assert set(m["service_exit_codes"].values()) == {0}
+    assert {"plant", "ft_sensor", "robot_server"} <= set(m["service_period"])
+    for name in ("plant", "ft_sensor", "robot_server"):
+        assert m["service_period"][name].get("lateness_p50_ns") is not None, name
+    rec = streams(tmp_path / "recording.mcap")
+    samples = rec["forcehil/default/ft/wrench"]
+    assert len(samples) >= 20 and all(x.sample_ns % 50_000_000 == 0 for x in samples)
+    assert rec["forcehil/default/robot/command"], "the controller answered over Zenoh"
+    with pytest.raises(RunFailed, match="realtime's"):
+        run_scenario(s, "lockstep", tmp_path / "ls", shared=True)
+
+
 def _children(pid: int) -> list[int]:
     out = []
     for task in Path(f"/proc/{pid}/task").iterdir():

@@ -1,0 +1,256 @@
+"""Realtime with several cores in one process: one thread, one clock, one loop.
+
+For small machines. With one process per service, a 1 kHz rig on two CPUs has
+three emulator processes that each spin before every deadline and hand each
+other truth, wrench and state through Zenoh; hosted together (as lockstep hosts
+them beside its clock master) they spin once and hand those over in memory.
+
+Each core keeps what it has as a process of its own: its timers and their
+statistics (``stats/<name>``: lateness, periods, overruns), its liveliness
+token, and its messages on Zenoh for the recorder and the controller. So the
+launcher, the recorder and a swapped controller see the same rig either way.
+
+Delivery. What a core here publishes reaches the cores here that consume it at
+the instant it was published (a link's latency is inside the publishing core,
+so that instant is the delivery), and each instant is visited as
+:func:`~services.runtime.inprocess.run_inprocess` visits it: passes in
+``SERVICE_ORDER``, deliveries before the timer. A timer that fires late is
+still handled at its own instant. So a group that holds every core of a rig
+publishes exactly what the in-process runtime does, however loaded the machine
+(tests/runtime/test_realtime_group.py); what it cannot reproduce is what comes
+over Zenoh (the controller's command), handled at its arrival, as a
+:class:`RealtimeHost` does.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import time
+import traceback
+from collections.abc import Callable, Sequence
+
+import zenoh
+
+from protocol import DecodeError, Message, Topic, key
+from services.core import DEFAULT_MAX_PASSES, SERVICE_ORDER, Outbound, ServiceCore
+from services.runtime.host import HostOptions, Inbox, Stopped
+from services.runtime.inprocess import CascadeError
+from services.runtime.realtime import RealtimeHost, wait_until_due
+from services.runtime.zenoh_session import announce
+
+__all__ = ["RealtimeGroup"]
+
+#: Instants visited in one turn of the loop before it looks at its inbox again (a
+#: group far behind catches up over several turns, never starving its input).
+_MAX_INSTANTS_PER_PASS = 16
+
+
+class _Member(RealtimeHost):
+    """One core of a group: a :class:`RealtimeHost`'s publishing and statistics, fed
+    by the group's loop; what it publishes also goes, in memory, to the group."""
+
+    def __init__(self, core: ServiceCore, session: zenoh.Session, options: HostOptions,
+                 group: RealtimeGroup) -> None:
+        super().__init__(core, session, options)
+        self.group = group
+        self.inbox = group.inbox  # the zenoh callbacks wake the group's one loop
+        #: inputs that only processes elsewhere produce: subscribed on Zenoh
+        self.subscribe: list[Topic] = []
+        #: topic -> the members here that consume it
+        self.local_consumers: dict[Topic, list[_Member]] = {}
+        #: in-memory deliveries not handled yet: (stamp_ns, source order, seq, topic, msg)
+        self.pending: list[tuple[int, int, int, Topic, Message]] = []
+
+    def _deliver(self, topic: Topic, item: Message | DecodeError, arrival_ns: int) -> None:
+        self.group.stream.append((arrival_ns, self, topic, item))
+
+    def publish(self, outs: list[Outbound]) -> None:
+        super().publish(outs)
+        for ob in outs:
+            if ob.suffix:
+                continue  # suffixed keys are never a core input
+            msg = ob.message
+            for m in self.local_consumers.get(ob.topic, ()):
+                m.pending.append((msg.stamp_ns, self.order, msg.seq, ob.topic, msg))
+
+
+def _delivery_key(d: tuple[int, int, int, Topic, Message]) -> tuple[int, int, int]:
+    return d[0], d[1], d[2]
+
+
+class RealtimeGroup:
+    """Cores (of distinct services) on wall-clock deadlines in one thread.
+
+    ``options`` is shared by every member (``rig``, ``t0_ns``, ``until_ns``,
+    ``wait_start``, ``stats``). :meth:`run` returns the process exit code.
+    """
+
+    def __init__(self, cores: Sequence[ServiceCore], session: zenoh.Session,
+                 options: HostOptions, *, max_passes: int = DEFAULT_MAX_PASSES) -> None:
+        if options.runtime != "realtime":
+            raise ValueError("a RealtimeGroup runs in realtime only")
+        names = [c.name for c in cores]
+        if not cores or len(set(names)) != len(names):
+            raise ValueError(f"a RealtimeGroup needs distinct cores, got {names}")
+        self.session = session
+        self.opt = options
+        self.max_passes = max_passes
+        self.inbox = Inbox()
+        #: (CLOCK_MONOTONIC arrival ns, member, topic, message | decode error), guarded by
+        #: the inbox's lock
+        self.stream: list[tuple[int, _Member, Topic, Message | DecodeError]] = []
+        ordered = sorted(cores, key=lambda c: SERVICE_ORDER.index(c.name))
+        self.members = [_Member(c, session, options, self) for c in ordered]
+        self._wire()
+        self._current: _Member | None = None
+
+    def _wire(self) -> None:
+        produced = {m.name: {Topic(t) for t in m.core.outputs} for m in self.members}
+        for m in self.members:
+            for t in map(Topic, m.core.inputs):
+                producers = [p for p in self.members if p is not m and t in produced[p.name]]
+                for p in producers:
+                    p.local_consumers.setdefault(t, []).append(m)
+                if not producers:
+                    m.subscribe.append(t)
+
+    def request_stop(self) -> None:
+        with self.inbox.cond:
+            self.inbox.stop = True
+            self.inbox.cond.notify_all()
+
+    # -- one instant, as run_inprocess visits it ----------------------------------------
+    def _instant(self, t_ns: int, now: Callable[[], int]) -> None:
+        """Passes in ``SERVICE_ORDER`` at ``t_ns`` until no core has a delivery pending or
+        a timer due then: each handles its deliveries (by stamp, source, seq), then its
+        timer; a message reaches later cores in the same pass, earlier ones in the next."""
+        for _ in range(self.max_passes):
+            worked = False
+            for m in self.members:
+                w = m.core.next_wakeup_ns()
+                due = w is not None and w <= t_ns
+                if not m.pending and not due:
+                    continue
+                worked = True
+                self._current = m
+                m._now = max(m._now, t_ns)
+                if m.pending:
+                    p, m.pending = m.pending, []
+                    p.sort(key=_delivery_key)
+                    for _stamp, _src, _seq, topic, msg in p:
+                        # At the instant, even when the wall clock is past it (late).
+                        m.publish(m.core.on_message(topic, msg, t_ns))
+                if due and w is not None:
+                    m._record_fire(w, now())
+                    m.publish(m.core.on_timer(w))
+                    nw = m.core.next_wakeup_ns()
+                    if nw is not None and nw <= now():
+                        m._overruns += 1
+            if not worked:
+                return
+        busy = [m.name for m in self.members if m.pending]
+        raise CascadeError(f"more than {self.max_passes} passes at t={t_ns} ns: {busy} keep "
+                           "re-activating each other with same-instant messages")
+
+    def _next_wakeup(self) -> int | None:
+        ws = [w for m in self.members if (w := m.core.next_wakeup_ns()) is not None]
+        return min(ws) if ws else None
+
+    def _handle_arrivals(self, items: list[tuple[int, _Member, Topic, Message | DecodeError]],
+                         t0: int, now: Callable[[], int]) -> None:
+        """What came over Zenoh, each at its arrival (later than any instant handled)."""
+        for arrival, m, topic, item in items:
+            self._current = m
+            m._now = max(arrival - t0, m._now)
+            if isinstance(item, DecodeError):
+                m.invalid_count += 1
+                m.publish(m.core.on_invalid(topic, item, m._now))
+            elif item.source != m.name:
+                m.publish(m.core.on_message(topic, item, m._now))
+            if any(x.pending for x in self.members):
+                self._instant(m._now, now)
+
+    def _fire_due(self, until_ns: int, now: Callable[[], int]) -> None:
+        """Every instant with a timer due by ``until_ns``, in order (bounded: a core far
+        behind catches up over several calls, the inbox looked at in between)."""
+        for _ in range(_MAX_INSTANTS_PER_PASS):
+            w = self._next_wakeup()
+            if w is None or w > until_ns:
+                return
+            self._instant(w, now)
+
+    # Long: one wall-clock loop (wait, arrivals, spin, instants), as RealtimeHost's.
+    def _loop(self) -> None:
+        opt, inbox = self.opt, self.inbox
+        if opt.t0_ns is None and opt.wait_start:
+            self.members[0]._wait_start_tick()  # the shared inbox holds the ticks
+        t0 = opt.t0_ns if opt.t0_ns is not None else time.monotonic_ns()
+        opt.t0_ns = t0
+
+        def now() -> int:
+            return time.monotonic_ns() - t0
+
+        start = max(0, now())
+        for m in self.members:
+            self._current = m
+            m._now = start
+            m.publish(m.core.start(start))
+        self._instant(start, now)
+        until = opt.until_ns
+        while True:
+            w = self._next_wakeup()
+            with inbox.cond:
+                wait_until_due(inbox, lambda: bool(self.stream), w, until, now)
+                if inbox.stop:
+                    return
+                items, self.stream = self.stream, []
+            self._handle_arrivals(items, t0, now)
+            if until is not None and now() >= until:
+                # The run's last instants, up to `until` inclusive (as in-process).
+                for _ in range(len(self.members) * 1000):
+                    nw = self._next_wakeup()
+                    if nw is None or nw > until:
+                        return
+                    self._instant(nw, now)
+                return
+            w = self._next_wakeup()
+            if w is not None and not items:
+                while now() < w:  # spin the last SPIN_NS for a tight deadline
+                    pass
+            self._fire_due(now(), now)
+            t = now()
+            for m in self.members:
+                m._now = max(m._now, t)
+                m.maybe_stats()
+
+    def run(self) -> int:
+        rig, s = self.opt.rig, self.session
+        subs = [s.declare_subscriber(key(rig, t), m._on_input(t))
+                for m in self.members for t in m.subscribe]
+        # One tick subscriber: the start tick's t0 and the stop are the group's.
+        subs.append(s.declare_subscriber(key(rig, Topic.CLOCK_TICK), self.members[0]._on_tick))
+        try:
+            # Subscribers before tokens: whoever sees a token already reaches them.
+            with contextlib.ExitStack() as stack:
+                for m in self.members:
+                    stack.enter_context(announce(s, rig, m.name))
+                self._loop()
+                if self.opt.stats:  # the final figures, whatever the interval
+                    for m in self.members:
+                        m.publish_stats()
+            return 0
+        except Stopped:
+            return 0
+        except Exception as exc:  # report any failure on the bus, then exit non-zero
+            who = self._current or self.members[0]
+            detail = f"{who.name}: {type(exc).__name__}: {exc}"
+            print(f"realtime group {detail}\n{traceback.format_exc()}", file=sys.stderr)
+            try:
+                who.publish_error(detail)
+            except Exception as exc2:  # the session itself may be gone
+                print(f"realtime group: could not publish the error: {exc2}", file=sys.stderr)
+            return 1
+        finally:
+            for sub in subs:
+                sub.undeclare()
