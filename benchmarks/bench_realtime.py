@@ -1,4 +1,4 @@
-"""Realtime timing fidelity with every service running as its own process.
+"""Realtime timing fidelity, every service a process of its own or the emulator shared.
 
 For each profile (the Xmate7Pro one: plant 1 kHz, sensor 4 ms, robot 1 ms; and the
 UR5 default: sensor 50 ms, robot 8 ms) and each configured link delay (1 ms, the
@@ -27,7 +27,8 @@ its recording analysed. Printed, per run:
 Target (issue 9): p99 <= 0.5 ms for each service and link.
 
     .venv/bin/python benchmarks/bench_realtime.py [--duration S] [--delays 1,5,50]
-        [--profiles xmate7pro,ur5] [--policies rt,nort] [--out DIR]
+        [--profiles xmate7pro,ur5] [--policies rt,nort] [--layouts separate,shared]
+        [--out DIR]
 """
 
 from __future__ import annotations
@@ -174,8 +175,11 @@ def analyse_recording(path: Path, s: Scenario, *, skip_s: float = 0.5) -> RunFid
 
 
 def run_case(profile: str, delay_ms: float, duration_s: float, out: Path,
-             policy: str = "default") -> RunFidelity:
+             policy: str = "default", layout: str = "separate") -> RunFidelity:
     """One realtime run of ``profile`` with every link at ``delay_ms``; analysed.
+
+    layout: ``separate`` (a process per service, ``forcehil run``'s default) or
+    ``shared`` (``--shared-emulator``: plant, sensor and robot server in one process).
 
     policy: ``rt`` sets FORCEHIL_RT=1 (SCHED_FIFO, mlockall and affinity even on two
     CPUs); ``nort`` sets FORCEHIL_NO_RT=1 (none of it); ``default`` sets neither (what
@@ -193,16 +197,17 @@ def run_case(profile: str, delay_ms: float, duration_s: float, out: Path,
     s = load_profile(profile, [*delay_overrides(delay_ms),
                                f"rig=rt{os.getpid()}{profile}{int(delay_ms)}"],
                      duration_s=duration_s)
-    d = out / f"{profile}_{delay_ms:g}ms_{policy}"
+    d = out / f"{profile}_{delay_ms:g}ms_{policy}_{layout}"
+    label = f"{profile} {policy} {layout}"
     load0 = os.getloadavg()[0]
     try:
-        m = run_scenario(s, "realtime", d, quiet=True)
+        m = run_scenario(s, "realtime", d, quiet=True, shared=layout == "shared")
     except RunFailed as exc:
         r = RunFidelity(profile, delay_ms, notes=[f"run failed: {str(exc)[:300]}"])
-        r.profile = f"{profile} {policy}"
+        r.profile = label
         return r
     r = analyse_recording(d / "recording.mcap", s)
-    r.profile, r.delay_ms = f"{profile} {policy}", delay_ms
+    r.profile, r.delay_ms = label, delay_ms
     r.rtf = float(m.get("rtf") or math.nan)
     r.loadavg = max(load0, os.getloadavg()[0])
     return r
@@ -210,12 +215,13 @@ def run_case(profile: str, delay_ms: float, duration_s: float, out: Path,
 
 def run(duration_s: float = 10.0, delays: Sequence[float] = (1.0, 5.0, 50.0),
         profiles: Sequence[str] = PROFILES, out: Path | None = None,
-        policies: Sequence[str] = ("default",)) -> list[RunFidelity]:
-    """Every (profile, delay, policy) case, one after the other (never two rigs at once);
-    the policies of one case alternate, so they see the same machine."""
+        policies: Sequence[str] = ("default",),
+        layouts: Sequence[str] = ("separate",)) -> list[RunFidelity]:
+    """Every (profile, delay, policy, layout) case, one after the other (never two rigs at
+    once); the policies and layouts of one case alternate, so they see the same machine."""
     base = out if out is not None else Path(tempfile.mkdtemp(prefix="bench_realtime_"))
-    return [run_case(p, d, duration_s, base, pol) for p in profiles for d in delays
-            for pol in policies]
+    return [run_case(p, d, duration_s, base, pol, lay) for p in profiles for d in delays
+            for pol in policies for lay in layouts]
 
 
 def _ms(x: float) -> str:
@@ -279,13 +285,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--policies", default="default",
                     help="default (forcehil run's), rt (FORCEHIL_RT=1: SCHED_FIFO even on two "
                     "CPUs) and/or nort (FORCEHIL_NO_RT=1), comma-separated; they alternate")
+    ap.add_argument("--layouts", default="separate",
+                    help="separate (a process per service) and/or shared (--shared-emulator: "
+                    "the emulated hardware in one process), comma-separated; they alternate")
     a = ap.parse_args(argv)
     delays = [float(x) for x in a.delays.split(",") if x]
     profiles = [p for p in a.profiles.split(",") if p]
     print(f"# realtime fidelity: nproc {os.cpu_count()}, {_cpu_model()}, "
           f"{a.duration:g} s per run", flush=True)
     policies = [p for p in a.policies.split(",") if p in ("default", "rt", "nort")] or ["default"]
-    res = run(a.duration, delays, profiles, a.out, policies)
+    layouts = [x for x in a.layouts.split(",") if x in ("separate", "shared")] or ["separate"]
+    res = run(a.duration, delays, profiles, a.out, policies, layouts)
     print(format_tables(res))
     return 0
 
