@@ -118,14 +118,9 @@ class RealtimeHost(ServiceHost):
                 if inbox.stop:
                     return
                 items, inbox.stream = inbox.stream, []
-            for arrival, topic, item in items:
-                self._now = max(arrival - t0, self._now)
-                if isinstance(item, DecodeError):
-                    self.invalid_count += 1
-                    self.publish(core.on_invalid(topic, item, self._now))
-                elif item.source != self.name:
-                    self.publish(core.on_message(topic, item, self._now))
+            self._handle_arrivals(items, t0)
             if until is not None and now() >= until:
+                self._handle_arrivals(self._arrived_before(t0 + until), t0)
                 return
             w = core.next_wakeup_ns()
             if w is not None and not items:
@@ -141,6 +136,26 @@ class RealtimeHost(ServiceHost):
                     self._overruns += 1
             self._now = max(self._now, now())
             self.maybe_stats()
+
+    def _handle_arrivals(self, items: list[tuple[int, Topic, Message | DecodeError]],
+                         t0: int) -> None:
+        core = self.core
+        for arrival, topic, item in items:
+            self._now = max(arrival - t0, self._now)
+            if isinstance(item, DecodeError):
+                self.invalid_count += 1
+                self.publish(core.on_invalid(topic, item, self._now))
+            elif item.source != self.name:
+                self.publish(core.on_message(topic, item, self._now))
+
+    def _arrived_before(self, end_monotonic_ns: int) -> list[tuple[int, Topic,
+                                                                   Message | DecodeError]]:
+        """At the run's end: what arrived before it and is not handled yet. A host that
+        lags its input (a loaded machine) still handles, and counts, every message that
+        reached it during the run."""
+        with self.inbox.cond:
+            items, self.inbox.stream = self.inbox.stream, []
+        return [it for it in items if it[0] < end_monotonic_ns]
 
     def _wait_start_tick(self) -> None:
         """Realtime start barrier: wait for the supervisor's round-0 tick.

@@ -207,6 +207,10 @@ class RealtimeGroup:
                 items, self.stream = self.stream, []
             self._handle_arrivals(items, t0, now)
             if until is not None and now() >= until:
+                # What arrived during the run is handled (and counted), however late.
+                with inbox.cond:
+                    items, self.stream = self.stream, []
+                self._handle_arrivals([it for it in items if it[0] - t0 < until], t0, now)
                 # The run's last instants, up to `until` inclusive (as in-process).
                 for _ in range(len(self.members) * 1000):
                     nw = self._next_wakeup()

@@ -46,7 +46,11 @@ def _intruder(hub: str, cfg: str | None, stop: threading.Event, sent: list[int],
 
 
 def test_only_the_controller_identity_commands_the_robot(tmp_path: Path) -> None:
-    run = Run(tmp_path, "realtime", 4.0, cfg=SECURE, router=True)
+    # A 1 s speedl watchdog instead of 200 ms: on a loaded 2-core machine the realtime
+    # controller's replies can lag by more than 200 ms, and the stop that follows is
+    # timing, not access control (the check below is that the robot ran throughout).
+    run = Run(tmp_path, "realtime", 4.0, "controller.watchdog_ms=1000", cfg=SECURE,
+              router=True)
     stop = threading.Event()
     sent_rig: list[int] = []
     sent_anon: list[int] = []

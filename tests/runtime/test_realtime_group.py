@@ -100,3 +100,20 @@ def test_a_group_needs_distinct_realtime_cores() -> None:
     with pytest.raises(ValueError, match="realtime only"):
         RealtimeGroup([ToyPlant()], _RecordingSession(),  # type: ignore[arg-type]
                       HostOptions(rig="grp", runtime="lockstep"))
+
+
+def test_a_lagging_host_handles_what_arrived_before_the_end() -> None:
+    # The fuzz test's failure under load: payloads that reached the robot server while
+    # its loop lagged were dropped uncounted at until_ns. What arrived before the end
+    # is handled; what came after it is not part of the run.
+    from protocol import DecodeError
+    from services.runtime.realtime import RealtimeHost
+
+    sensor = ToySensor()
+    host = RealtimeHost(sensor, _RecordingSession(),  # type: ignore[arg-type]
+                        HostOptions(rig="grp", runtime="realtime"))
+    t0, end = 1_000 * MS, 2_000 * MS
+    err = DecodeError("payload", "not msgpack")
+    host.inbox.stream = [(t0 + end - 1, Topic.TRUTH, err), (t0 + end + 1, Topic.TRUTH, err)]
+    host._handle_arrivals(host._arrived_before(t0 + end), t0)
+    assert host.invalid_count == 1 and host.inbox.stream == []
