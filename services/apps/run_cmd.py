@@ -54,9 +54,12 @@ def run_command(args: argparse.Namespace) -> int:
     if args.runtime == "realtime":
         late = realtime_timing_warnings(m)
         if late:
+            hint = "" if args.shared_emulator else \
+                " (--shared-emulator runs the emulated hardware in one process: fewer on few cores)"
             print("forcehil run: warning: realtime timing was not kept (more processes than "
                   "free cores, or a slow core), so the run's periods and latencies are not "
-                  "the configured ones; --runtime lockstep gives them exactly:", file=sys.stderr)
+                  f"the configured ones; --runtime lockstep gives them exactly{hint}:",
+                  file=sys.stderr)
             for line in late:
                 print(f"    {line}", file=sys.stderr)
     return 0
