@@ -191,13 +191,19 @@ class RealtimeGroup:
         def now() -> int:
             return time.monotonic_ns() - t0
 
+        until = opt.until_ns
         start = max(0, now())
         for m in self.members:
             self._current = m
             m._now = start
             m.publish(m.core.start(start))
+        # The start instant's timers fire on the clock too (t0 may lie ahead: the
+        # launcher's start tick sets it a little in the future).
+        with inbox.cond:
+            wait_until_due(inbox, lambda: False, start, until, now)
+        while now() < start and not inbox.stop:  # bounded by `start`
+            pass
         self._instant(start, now)
-        until = opt.until_ns
         while True:
             w = self._next_wakeup()
             with inbox.cond:

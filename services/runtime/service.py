@@ -60,12 +60,8 @@ def run_core(name: str, s: Scenario, runtime: Literal["lockstep", "realtime"],
     if name == EMULATOR_PROCESS and runtime != "realtime":
         raise ValueError(f"service {EMULATOR_PROCESS!r} is realtime's: lockstep hosts the "
                          "emulated hardware beside its clock master")
-    if name == EMULATOR_PROCESS:
-        # Built as for simulated time: the plant hands its truth to the sensor and the
-        # robot server in memory at their own instants, so it need not publish every step.
-        cores = [build_core(n, s, "inprocess") for n in EMULATOR_CORES]
-    else:
-        cores = [build_core(name, s, runtime)]
+    cores = [build_core(n, s, runtime)
+             for n in (EMULATOR_CORES if name == EMULATOR_PROCESS else (name,))]
     opts = HostOptions(
         rig=s.rig,
         runtime=runtime,

@@ -45,12 +45,13 @@ class _RecordingSession:
 def test_a_group_of_every_core_publishes_what_inprocess_does() -> None:
     s = load_scenario("smoke", ["rig=grp"], duration_s=1.5)
     ref: dict[str, list[bytes]] = defaultdict(list)
-    run_inprocess(build_cores(s), s.duration_ns,
+    # Realtime-built cores on both sides (the plant steps, and publishes, every 1 ms).
+    run_inprocess(build_cores(s, runtime="realtime"), s.duration_ns,
                   lambda k, _m, b: ref[k].append(b), rig=s.rig)
     session = _RecordingSession()
     # Time 0 a little ahead, as the launcher's start tick sets it: the cores start at 0.
     t0 = time.monotonic_ns() + 20 * MS
-    group = RealtimeGroup(build_cores(s), session,  # type: ignore[arg-type]
+    group = RealtimeGroup(build_cores(s, runtime="realtime"), session,  # type: ignore[arg-type]
                           HostOptions(rig=s.rig, runtime="realtime", until_ns=s.duration_ns,
                                       stats=False, t0_ns=t0))
     group._loop()
