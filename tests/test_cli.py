@@ -68,6 +68,13 @@ def test_packages_import() -> None:
     assert res.returncode == 0
 
 
+def test_the_shared_emulator_is_realtime_only() -> None:
+    res = forcehil("service", "emulator", "--scenario", "smoke", "--runtime", "lockstep")
+    assert res.returncode == 2 and "realtime only" in res.stderr
+    res = forcehil("run", "smoke", "--runtime", "inprocess", "--shared-emulator")
+    assert res.returncode == 1 and "--shared-emulator is realtime's" in res.stderr
+
+
 def test_realtime_timing_warnings_name_each_late_service() -> None:
     from services.launch.run import realtime_timing_warnings
 

@@ -85,7 +85,14 @@ def service_command(args: argparse.Namespace) -> int:
         from services.launch.supervise import run_start_supervisor
 
         return run_start_supervisor(s, zopts, args.start_timeout_s)
+    from services.core import EMULATOR_PROCESS
     from services.runtime.service import run_core
+
+    if args.name == EMULATOR_PROCESS and args.runtime != "realtime":
+        print(f"forcehil service {EMULATOR_PROCESS}: realtime only (lockstep hosts the "
+              "emulated hardware beside its clock master: forcehil run --runtime lockstep)",
+              file=sys.stderr)
+        return 2
 
     return run_core(args.name, s, args.runtime, zopts, t0_ns=args.t0_ns,
                     wait_timeout_s=args.wait_timeout_s)
