@@ -72,7 +72,9 @@ def bench_command(args: argparse.Namespace) -> int:
         if w == "transport":
             table = mod.format_table(mod.run())
         elif w == "realtime":
-            table = mod.format_tables(mod.run(out=out / "realtime"))
+            # Both layouts side by side: docs/BENCHMARKS.md quotes them together.
+            table = mod.format_tables(mod.run(out=out / "realtime",
+                                              layouts=("separate", "shared")))
         else:
             table = mod.format_tables(mod.run(out=out / "scale"))
         print(table, flush=True)
