@@ -121,15 +121,17 @@ class RealtimeGroup:
             self.inbox.cond.notify_all()
 
     # -- one instant, as run_inprocess visits it ----------------------------------------
-    def _instant(self, t_ns: int, now: Callable[[], int]) -> None:
+    def _instant(self, t_ns: int, now: Callable[[], int], *, timers: bool = True) -> None:
         """Passes in ``SERVICE_ORDER`` at ``t_ns`` until no core has a delivery pending or
         a timer due then: each handles its deliveries (by stamp, source, seq), then its
-        timer; a message reaches later cores in the same pass, earlier ones in the next."""
+        timer; a message reaches later cores in the same pass, earlier ones in the next.
+        ``timers=False``: the deliveries only (after an arrival, which may come while
+        timers are overdue; those fire at their own instants next)."""
         for _ in range(self.max_passes):
             worked = False
             for m in self.members:
                 w = m.core.next_wakeup_ns()
-                due = w is not None and w <= t_ns
+                due = timers and w is not None and w <= t_ns
                 if not m.pending and not due:
                     continue
                 worked = True
@@ -169,7 +171,7 @@ class RealtimeGroup:
             elif item.source != m.name:
                 m.publish(m.core.on_message(topic, item, m._now))
             if any(x.pending for x in self.members):
-                self._instant(m._now, now)
+                self._instant(m._now, now, timers=False)
 
     def _fire_due(self, until_ns: int, now: Callable[[], int]) -> None:
         """Every instant with a timer due by ``until_ns``, in order (bounded: a core far
