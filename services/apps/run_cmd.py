@@ -85,13 +85,12 @@ def service_command(args: argparse.Namespace) -> int:
         from services.launch.supervise import run_start_supervisor
 
         return run_start_supervisor(s, zopts, args.start_timeout_s)
-    from services.core import EMULATOR_PROCESS
-    from services.runtime.service import run_core
+    from services.runtime.service import check_service, run_core
 
-    if args.name == EMULATOR_PROCESS and args.runtime != "realtime":
-        print(f"forcehil service {EMULATOR_PROCESS}: realtime only (lockstep hosts the "
-              "emulated hardware beside its clock master: forcehil run --runtime lockstep)",
-              file=sys.stderr)
+    try:
+        check_service(args.name, args.runtime)
+    except ValueError as exc:
+        print(f"forcehil {exc}", file=sys.stderr)
         return 2
 
     return run_core(args.name, s, args.runtime, zopts, t0_ns=args.t0_ns,

@@ -23,7 +23,7 @@ from services.runtime.realtime_group import RealtimeGroup
 from services.runtime.rtpolicy import apply_policy, policy_for
 from services.runtime.zenoh_session import ZenohOptions, open_session
 
-__all__ = ["make_host", "on_stop_signals", "run_core"]
+__all__ = ["check_service", "make_host", "on_stop_signals", "run_core"]
 
 
 def make_host(core: ServiceCore, session: zenoh.Session, options: HostOptions) -> ServiceHost:
@@ -42,6 +42,14 @@ def on_stop_signals(stop: Callable[[], None]) -> None:
     signal.signal(signal.SIGINT, handler)
 
 
+def check_service(name: str, runtime: str) -> None:
+    """Raise ``ValueError`` (one line) when service ``name`` cannot run in ``runtime``."""
+    if name == EMULATOR_PROCESS and runtime != "realtime":
+        raise ValueError(f"service {EMULATOR_PROCESS}: realtime only (lockstep hosts the "
+                         "emulated hardware beside its clock master: forcehil run --runtime "
+                         "lockstep)")
+
+
 def run_core(name: str, s: Scenario, runtime: Literal["lockstep", "realtime"],
              zenoh_options: ZenohOptions, *, t0_ns: int | None = None,
              wait_timeout_s: float = DEFAULT_WAIT_TIMEOUT_S) -> int:
@@ -57,9 +65,7 @@ def run_core(name: str, s: Scenario, runtime: Literal["lockstep", "realtime"],
     # use this module's light helpers without any core of a scenario.
     from services.assembly import build_core
 
-    if name == EMULATOR_PROCESS and runtime != "realtime":
-        raise ValueError(f"service {EMULATOR_PROCESS!r} is realtime's: lockstep hosts the "
-                         "emulated hardware beside its clock master")
+    check_service(name, runtime)
     cores = [build_core(n, s, runtime)
              for n in (EMULATOR_CORES if name == EMULATOR_PROCESS else (name,))]
     opts = HostOptions(
