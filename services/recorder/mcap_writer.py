@@ -340,6 +340,8 @@ class Recording(list[RecordedMessage]):
     truncated: the file ended without a footer (writer killed, or cut).
     tail_error: why reading stopped early, ``None`` for a complete file.
     metadata: MCAP metadata records by name.
+    skipped: per topic, messages read but not decoded (not of the ``types`` asked for).
+    skipped_last_stamp_ns: the latest ``stamp_ns`` (MCAP ``publish_time``) among them.
     """
 
     def __init__(self) -> None:
@@ -347,15 +349,24 @@ class Recording(list[RecordedMessage]):
         self.truncated: bool = False
         self.tail_error: str | None = None
         self.metadata: dict[str, dict[str, str]] = {}
+        self.skipped: Counter[str] = Counter()
+        self.skipped_last_stamp_ns: int | None = None
 
     @property
     def recovered(self) -> int:
-        """Number of messages recovered."""
-        return len(self)
+        """Number of messages recovered, decoded or skipped."""
+        return len(self) + self.skipped.total()
 
     def counts(self) -> dict[str, int]:
-        """Messages per topic."""
-        return dict(Counter(m.topic for m in self))
+        """Messages per topic, decoded or skipped."""
+        return dict(Counter(m.topic for m in self) + self.skipped)
+
+    def last_stamp_ns(self) -> int | None:
+        """The latest ``stamp_ns`` of any message recovered, decoded or skipped."""
+        stamps = [m.message.stamp_ns for m in self]
+        if self.skipped_last_stamp_ns is not None:
+            stamps.append(self.skipped_last_stamp_ns)
+        return max(stamps) if stamps else None
 
     def of_type(self, cls: type[protocol.Message]) -> list[RecordedMessage]:
         return [m for m in self if isinstance(m.message, cls)]
@@ -447,6 +458,12 @@ def _take(rec: Any, state: _ReadState, out: Recording) -> None:
         if cls is None:
             raise _DataError(f"channel {ch.topic!r} has no forcehil schema")
         if state.types is not None and cls not in state.types:
+            # Counted with its stamp (the writer's publish_time), so a reader that
+            # decodes only what it needs still knows what the file holds.
+            out.skipped[ch.topic] += 1
+            last = out.skipped_last_stamp_ns
+            if last is None or rec.publish_time > last:
+                out.skipped_last_stamp_ns = rec.publish_time
             return
         try:
             msg = message_from_json(cls, rec.data, validate=state.validate)

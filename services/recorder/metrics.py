@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from protocol import Event, ServiceStats
+from protocol import Event, GroundTruth, Message, ServiceStats, WrenchSample
 from services.recorder.forces import (
     _unit,
     moving_mean,
@@ -64,6 +64,7 @@ __all__ = [
     "DEFAULT_CONTACT_THRESHOLD_N",
     "DEFAULT_SETTLE_BAND_N",
     "DEFAULT_SETTLE_WINDOW_S",
+    "METRICS_TYPES",
     "STOP_KINDS",
     "ForceStats",
     "compute_metrics",
@@ -79,6 +80,10 @@ __all__ = [
 ]
 
 DEFAULT_SETTLE_BAND_N = 0.5
+#: The message types :func:`compute_metrics` reads; the others it only counts, so a
+#: recording read with ``read_recording(path, types=METRICS_TYPES)`` gives the same
+#: report without decoding the commands and robot states (half of a 1 kHz rig's file).
+METRICS_TYPES: tuple[type[Message], ...] = (WrenchSample, GroundTruth, Event, ServiceStats)
 #: Trailing moving-mean window (s) the settle band is applied to.
 DEFAULT_SETTLE_WINDOW_S = 1.0
 DEFAULT_CONTACT_THRESHOLD_N = 1.0
@@ -310,8 +315,14 @@ def compute_metrics(
         t0_ns = int(t0) if isinstance(t0, (int, float)) else 0
 
     msgs = [it.message for it in items]
-    stamps = [m.stamp_ns for m in msgs]
-    sim_s = (max(stamps) - t0_ns) * _NS if stamps else 0.0
+    if isinstance(recording, Recording):
+        # Also the messages a reader with ``types=METRICS_TYPES`` counted but skipped.
+        last = recording.last_stamp_ns()
+        topic_counts = recording.counts()
+    else:
+        last = max((m.stamp_ns for m in msgs), default=None)
+        topic_counts = dict(Counter(it.topic for it in items))
+    sim_s = (last - t0_ns) * _NS if last is not None else 0.0
     if duration_s is None:
         duration_s = sim_s
 
@@ -371,7 +382,7 @@ def compute_metrics(
         "sim_s": sim_s,
         "wall_s": wall_s,
         "rtf": (sim_s / wall_s) if wall_s else None,
-        "messages": dict(sorted(Counter(it.topic for it in items).items())),
+        "messages": dict(sorted(topic_counts.items())),
         "rejected": rejected,
         "stop_events": [
             {"t_s": (ev.stamp_ns - t0_ns) * _NS, "source": ev.source, "kind": ev.kind,

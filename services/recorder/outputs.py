@@ -30,7 +30,12 @@ import protocol
 from protocol import rig_key, rig_prefix
 from services.config.scenario import Scenario, dump_scenario
 from services.recorder.mcap_writer import McapRecorder, read_recording
-from services.recorder.metrics import compute_metrics, pressing_force, write_metrics
+from services.recorder.metrics import (
+    METRICS_TYPES,
+    compute_metrics,
+    pressing_force,
+    write_metrics,
+)
 
 __all__ = [
     "RecorderSink",
@@ -183,7 +188,7 @@ def write_outputs(
     # Imported here: the recording path of a service should not load matplotlib.
     from services.recorder.plots import plot_force
 
-    rec = read_recording(recording_path)
+    rec = read_recording(recording_path, types=METRICS_TYPES)
     metrics = compute_metrics(rec, F_d=F_d, steady_from_s=steady_from_s, wall_s=wall_s,
                               recorder_invalid=recorder_invalid, normal_sensor=normal_sensor,
                               **metric_kw)

@@ -236,3 +236,37 @@ def test_metrics_arguments_override_metadata_and_json_is_strict(tmp_path: Path) 
     assert m["std_force_N"] is None and m["rtf"] is None
     p = write_metrics({**m, "bad": float("nan")}, tmp_path / "metrics.json")
     assert json.loads(p.read_text())["bad"] is None
+
+
+def test_metrics_read_with_only_their_types_equal_the_full_read(tmp_path: Path) -> None:
+    """write_outputs decodes only METRICS_TYPES: the report must not change."""
+    from services.config.scenario import load_scenario
+    from services.launch import run_scenario
+    from services.recorder.metrics import METRICS_TYPES
+
+    s = load_scenario("default", ["plant=spring1d"], duration_s=1.0)
+    run_scenario(s, "inprocess", tmp_path, quiet=True)
+    path = tmp_path / "recording.mcap"
+    full = read_recording(path)
+    part = read_recording(path, types=METRICS_TYPES)
+    assert part.skipped and len(part) < len(full)  # commands and robot states not decoded
+    assert part.counts() == full.counts() and part.recovered == full.recovered
+    assert part.last_stamp_ns() == max(m.message.stamp_ns for m in full)
+    kw = {"F_d": s.desired_force_N, "steady_from_s": 0.5, "wall_s": 1.0}
+    assert compute_metrics(part, **kw) == compute_metrics(full, **kw)
+
+
+def test_a_skipped_message_still_sets_the_run_length(tmp_path: Path) -> None:
+    from protocol import JointTargets
+
+    path = tmp_path / "run.mcap"
+    with McapRecorder(path) as rec:
+        rec.record(key(RIG, Topic.WRENCH), _wrench(0, 0, (0.0, 0.0, -1.0)), 2_000_000)
+        rec.record(key(RIG, Topic.JOINT_TARGETS), JointTargets(
+            seq=0, stamp_ns=9_000_000, source="robot_server", apply_ns=9_000_000,
+            qdot_rad_s=(0.0,) * 6), 9_000_000)
+    part = read_recording(path, types=[WrenchSample])
+    assert len(part) == 1 and part.skipped == {key(RIG, Topic.JOINT_TARGETS): 1}
+    m = compute_metrics(part, F_d=F_D, steady_from_s=0.0)
+    assert m["sim_s"] == pytest.approx(9e-3)
+    assert m["messages"] == {key(RIG, Topic.WRENCH): 1, key(RIG, Topic.JOINT_TARGETS): 1}

@@ -259,6 +259,7 @@ def run_point(
     keep_recording: bool = False,
 ) -> PointResult:
     """Run one scenario point and judge it (module-level so a process pool can call it)."""
+    from protocol import WrenchSample
     from services.apps.suite.criterion import judge
     from services.config.scenario import load_scenario
     from services.launch import RunFailed, run_scenario
@@ -275,7 +276,7 @@ def run_point(
                            wall_s=time.monotonic() - t0, error=str(exc))
     wall = time.monotonic() - t0
     rec_path = out / "recording.mcap"
-    rec = read_recording(rec_path)
+    rec = read_recording(rec_path, types=[WrenchSample])
     normal = m.get("normal_sensor") or (0.0, 0.0, 1.0)
     t, f = pressing_force(rec, normal_sensor=normal, t0_ns=int(m.get("t0_ns") or 0))
     v = judge(t, f, F_d=s.desired_force_N, steady_from_s=s.steady_from_s,
