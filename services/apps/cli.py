@@ -114,7 +114,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run every Group 1-4 scenario and write paper.md, paper.json "
         "and one figure per group.",
     )
-    p.add_argument("--runtime", choices=["lockstep", "inprocess"], default="lockstep")
+    p.add_argument(
+        "--runtime", choices=["lockstep", "inprocess"], default="inprocess",
+        help="inprocess (default): every core in one process, the fastest; lockstep: the "
+        "services as processes over Zenoh. Same scenario and seed, same recording, same "
+        "numbers (docs/runtimes.md)")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", default="out/paper")
     _add_cluster_args(p)

@@ -3,10 +3,12 @@
 Layout of a recording:
 
 - one channel per Zenoh key expression (topic = the full key, e.g.
-  ``forcehil/default/ft/wrench``), message encoding ``json``;
-- one schema per message type (name ``forcehil.<ClassName>``, encoding
-  ``jsonschema``), generated from the protocol dataclasses' wire types, so
-  Foxglove knows every field and can plot it (``/forcehil/default/ft/wrench.force_N[2]``);
+  ``forcehil/default/ft/wrench``), message encoding ``protobuf`` (default) or
+  ``json`` (``McapRecorder(..., encoding="json")``);
+- one schema per message type (name ``forcehil.<ClassName>``), generated from the
+  protocol dataclasses' wire types: a protobuf ``FileDescriptorSet``
+  (``proto_codec``) or a JSON schema (``json_codec``), so Foxglove knows every
+  field and can plot it (``/forcehil/default/ft/wrench.force_N[2]``);
 - ``publish_time`` = the message's ``stamp_ns``; ``log_time`` = when the
   recorder got it (the caller says; the in-process runtime uses the stamp);
 - a metadata record ``forcehil.scenario`` with the scenario, seed, runtime and
@@ -26,20 +28,20 @@ from __future__ import annotations
 import io
 import json
 import os
-import struct
 from collections import Counter
-from collections.abc import Collection, Iterator, Mapping
+from collections.abc import Callable, Collection, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mcap.records import Channel, Chunk, Footer, MessageIndex, Metadata, Schema
+from mcap.records import Channel, Chunk, Footer, Metadata, Schema
 from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 import protocol
 from protocol.codec import wire_fields
+from services.recorder import proto_codec
 from services.recorder.json_codec import (
     BY_SCHEMA_NAME,
     MESSAGE_CLASSES,
@@ -48,13 +50,14 @@ from services.recorder.json_codec import (
     message_to_json,
     schema_name,
 )
+from services.recorder.mcap_append import MessageAppender
 
 __all__ = [
     "DEFAULT_CHUNK_SIZE",
+    "DEFAULT_ENCODING",
     "DEFAULT_FLUSH_INTERVAL_NS",
-    "MESSAGE_ENCODING",
+    "ENCODINGS",
     "SCENARIO_METADATA",
-    "SCHEMA_ENCODING",
     "McapRecorder",
     "RecordedMessage",
     "Recording",
@@ -66,8 +69,30 @@ __all__ = [
     "wire_fields",
 ]
 
-SCHEMA_ENCODING = "jsonschema"
-MESSAGE_ENCODING = "json"
+
+@dataclass(frozen=True)
+class _Encoding:
+    """How one message encoding writes schemas and messages and reads them back."""
+
+    schema_encoding: str
+    schema: Callable[[type[protocol.Message]], bytes]
+    encode: Callable[[protocol.Message], bytes]
+    decode: Callable[..., protocol.Message]
+
+
+def _json_schema_bytes(cls: type[protocol.Message]) -> bytes:
+    return json.dumps(json_schema(cls), separators=(",", ":")).encode()
+
+
+#: Message encoding (the channels' ``message_encoding``) -> how to write and read it.
+ENCODINGS: dict[str, _Encoding] = {
+    proto_codec.MESSAGE_ENCODING: _Encoding(
+        proto_codec.SCHEMA_ENCODING, proto_codec.file_descriptor_set,
+        proto_codec.message_to_proto, proto_codec.message_from_proto),
+    "json": _Encoding("jsonschema", _json_schema_bytes, message_to_json, message_from_json),
+}
+#: Protobuf: a tenth of JSON's cost a float (no shortest-repr formatting), same values.
+DEFAULT_ENCODING = proto_codec.MESSAGE_ENCODING
 #: Name of the metadata record carrying scenario, seed, runtime and config.
 SCENARIO_METADATA = "forcehil.scenario"
 #: Close the open chunk at least this often in log time (crash-loss bound).
@@ -86,85 +111,6 @@ def _metadata_strings(values: Mapping[str, Any]) -> dict[str, str]:
     }
 
 
-_MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # opcode, record length, channel, seq, log, publish
-_OPCODE_MESSAGE = 0x05
-_MESSAGE_FIXED = 2 + 4 + 8 + 8  # the record's bytes before the data
-
-
-class _MessageAppender:
-    """``Writer.add_message`` with the same effect on the file, at a fraction of its cost.
-
-    mcap's ``add_message`` builds a record dataclass and writes it field by field
-    (a ``struct.pack`` and a ``BytesIO.write`` each, plus a seek back for the
-    length): ~25 µs a message here, a third of the recorder's time at 1 kHz. This
-    writes the same bytes with one ``pack`` and updates the same statistics, chunk
-    index and chunk bounds the writer keeps, so the file is byte-identical (a test
-    writes one file each way and compares them). It reaches into the writer's
-    private state, so it checks that state's shape once and otherwise (another mcap
-    version, chunking off) calls ``add_message`` itself.
-    """
-
-    def __init__(self, writer: Writer, chunk_size: int) -> None:
-        self._writer = writer
-        self._chunk_size = chunk_size
-        stats = getattr(writer, "_Writer__statistics", None)
-        chunks = getattr(writer, "_Writer__chunk_builder", None)
-        finalize = getattr(writer, "_Writer__maybe_finalize_chunk", None)
-        self.fast = (
-            stats is not None and chunks is not None and finalize is not None
-            and all(hasattr(stats, a) for a in (
-                "message_count", "message_start_time", "message_end_time",
-                "channel_message_counts"))
-            and all(hasattr(chunks, a) for a in (
-                "num_messages", "message_start_time", "message_end_time",
-                "message_indices", "record_writer"))
-            and hasattr(chunks.record_writer, "_buffer")
-            and getattr(writer, "_Writer__chunk_size", None) == chunk_size
-        )
-        self._stats = stats
-        self._chunks = chunks
-        self._finalize = finalize
-
-    def add(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
-            sequence: int) -> None:
-        if not self.fast:
-            self._writer.add_message(channel_id=channel_id, log_time=log_time, data=data,
-                                     publish_time=publish_time, sequence=sequence)
-            return
-        st = self._stats
-        cb = self._chunks
-        assert st is not None and cb is not None and self._finalize is not None
-        # Writer.add_message: file statistics.
-        if st.message_count == 0:
-            st.message_start_time = log_time
-        elif log_time < st.message_start_time:
-            st.message_start_time = log_time
-        if log_time > st.message_end_time:
-            st.message_end_time = log_time
-        st.channel_message_counts[channel_id] += 1
-        st.message_count += 1
-        # ChunkBuilder.add_message: chunk bounds, message index, the record.
-        if cb.num_messages == 0:
-            cb.message_start_time = log_time
-        elif log_time < cb.message_start_time:
-            cb.message_start_time = log_time
-        if log_time > cb.message_end_time:
-            cb.message_end_time = log_time
-        buf = cb.record_writer._buffer  # replaced at every chunk end: read it each time
-        offset = buf.tell()
-        index = cb.message_indices.get(channel_id)
-        if index is None:
-            index = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id,
-                                                                  records=[])
-        index.records.append((log_time, offset))
-        cb.num_messages += 1
-        buf.write(_MESSAGE_HEADER.pack(_OPCODE_MESSAGE, _MESSAGE_FIXED + len(data), channel_id,
-                                       sequence, log_time, publish_time))
-        buf.write(data)
-        if buf.tell() > self._chunk_size:
-            self._finalize()
-
-
 class McapRecorder:
     """Writes protocol messages to an MCAP file; see the module docstring.
 
@@ -172,6 +118,7 @@ class McapRecorder:
     the ``forcehil.scenario`` metadata record; non-string values are stored as
     JSON. ``fsync=True`` additionally fsyncs at every flush (survives power
     loss, not only a killed process; costs a disk round trip per flush).
+    ``encoding``: the messages' encoding, a key of :data:`ENCODINGS`.
     """
 
     def __init__(
@@ -183,16 +130,22 @@ class McapRecorder:
         chunk_size: int = DEFAULT_CHUNK_SIZE,
         compression: CompressionType = CompressionType.ZSTD,
         fsync: bool = False,
+        encoding: str = DEFAULT_ENCODING,
     ) -> None:
+        if encoding not in ENCODINGS:
+            raise ValueError(f"encoding: {encoding!r} is not one of {sorted(ENCODINGS)}")
         if flush_interval_ns <= 0:
             raise ValueError("flush_interval_ns: must be > 0")
         if chunk_size <= 0:
             raise ValueError("chunk_size: must be > 0")
+        self._encoding = encoding
+        self._enc = ENCODINGS[encoding]
+        self._encode = self._enc.encode
         self.path = Path(path)
         self._file = open(self.path, "wb")  # closed in close()
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression)
         self._writer.start(profile="", library="forcehil recorder")
-        self._append = _MessageAppender(self._writer, chunk_size).add
+        self._append = MessageAppender(self._writer, chunk_size).add
         self._flush_interval_ns = flush_interval_ns
         self._fsync = fsync
         self._schemas: dict[type[protocol.Message], int] = {}
@@ -225,12 +178,12 @@ class McapRecorder:
             return ch
         sid = self._schemas.get(cls)
         if sid is None:
-            data = json.dumps(json_schema(cls), separators=(",", ":")).encode()
-            sid = self._writer.register_schema(schema_name(cls), SCHEMA_ENCODING, data)
+            sid = self._writer.register_schema(schema_name(cls), self._enc.schema_encoding,
+                                               self._enc.schema(cls))
             self._schemas[cls] = sid
         ch = self._writer.register_channel(
             key,
-            MESSAGE_ENCODING,
+            self._encoding,
             sid,
             metadata={
                 "message_type": cls.TYPE,
@@ -249,7 +202,7 @@ class McapRecorder:
             # Only protocol types: anything else could not be read back.
             raise TypeError(f"{type(message).__name__} is not a protocol message type")
         try:
-            data = message_to_json(message)
+            data = self._encode(message)
         except ValueError as exc:
             raise ValueError(
                 f"{key}: {message.TYPE} seq {message.seq} not recorded: {exc} "
@@ -465,8 +418,12 @@ def _take(rec: Any, state: _ReadState, out: Recording) -> None:
             if last is None or rec.publish_time > last:
                 out.skipped_last_stamp_ns = rec.publish_time
             return
+        enc = ENCODINGS.get(ch.message_encoding)
+        if enc is None:
+            raise _DataError(f"channel {ch.topic!r}: message encoding "
+                             f"{ch.message_encoding!r} is not one of {sorted(ENCODINGS)}")
         try:
-            msg = message_from_json(cls, rec.data, validate=state.validate)
+            msg = enc.decode(cls, rec.data, validate=state.validate)
         except (ValueError, protocol.DecodeError) as exc:
             raise _DataError(f"bad message on {ch.topic!r}: {exc}") from exc
         out.append(RecordedMessage(ch.topic, msg, rec.log_time, rec.publish_time))

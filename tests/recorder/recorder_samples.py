@@ -24,9 +24,22 @@ from protocol import (
     key,
 )
 
-__all__ = ["RIG", "SUPPORTED_KEYWORDS", "check_schema", "sample_messages", "validate"]
+__all__ = ["RIG", "SUPPORTED_KEYWORDS", "check_schema", "google_class", "sample_messages",
+           "validate"]
 
 RIG = "default"
+
+
+def google_class(schema_data: bytes, name: str) -> Any:
+    """The message class Google's protobuf runtime builds from an MCAP protobuf schema
+    (a FileDescriptorSet), as Foxglove reads it: an independent decoder."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    fds = descriptor_pb2.FileDescriptorSet.FromString(schema_data)
+    pool = descriptor_pool.DescriptorPool()
+    for f in fds.file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
 
 
 def sample_messages() -> list[tuple[str, Message]]:

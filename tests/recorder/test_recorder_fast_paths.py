@@ -1,7 +1,7 @@
 """The recorder's fast paths write exactly what the reference paths write.
 
 ``message_to_json`` assembles the JSON per field (reusing float tuples it encoded
-before) and ``_MessageAppender`` writes MCAP message records itself; both must be
+before) and ``MessageAppender`` (mcap_append.py) writes MCAP message records itself; both must be
 byte-identical to the C ``json`` encoder and to ``mcap``'s ``Writer.add_message``.
 """
 
@@ -19,6 +19,7 @@ import protocol
 from protocol import GroundTruth, RobotState
 from services.recorder import json_codec as jc
 from services.recorder import mcap_writer as mw
+from services.recorder.mcap_append import MessageAppender
 
 
 def _truth_and_state(i: int) -> tuple[GroundTruth, RobotState]:
@@ -75,7 +76,7 @@ def test_json_refuses_non_finite_floats(bad: float) -> None:
 def _write(path: Path, fast: bool) -> bytes:
     rec = mw.McapRecorder(path, chunk_size=4096, metadata={"scenario": "x"})
     if not fast:
-        slow = mw._MessageAppender(rec._writer, 4096)
+        slow = MessageAppender(rec._writer, 4096)
         slow.fast = False
         rec._append = slow.add
     for msg in _messages():

@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
-from recorder_samples import RIG, check_schema, sample_messages, validate
+from recorder_samples import RIG, check_schema, google_class, sample_messages, validate
 
 import protocol
 from protocol import Topic, WrenchSample, key
@@ -46,9 +46,11 @@ from services.recorder.mcap_writer import (
 WRENCH_KEY = key(RIG, Topic.WRENCH)
 
 
-def _write_samples(path: Path) -> list[tuple[str, protocol.Message, int]]:
+def _write_samples(path: Path,
+                   encoding: str = "protobuf") -> list[tuple[str, protocol.Message, int]]:
     written = []
-    with McapRecorder(path, metadata={"scenario": "group2_flat", "seed": 42}) as rec:
+    with McapRecorder(path, metadata={"scenario": "group2_flat", "seed": 42},
+                      encoding=encoding) as rec:
         for i, (k, m) in enumerate(sample_messages()):
             log = m.stamp_ns + 1000 * i  # log time differs from publish time on purpose
             rec.record(k, m, log)
@@ -56,9 +58,10 @@ def _write_samples(path: Path) -> list[tuple[str, protocol.Message, int]]:
     return written
 
 
-def test_round_trip_every_message_type(tmp_path: Path) -> None:
+@pytest.mark.parametrize("encoding", ["protobuf", "json"])
+def test_round_trip_every_message_type(tmp_path: Path, encoding: str) -> None:
     path = tmp_path / "run.mcap"
-    written = _write_samples(path)
+    written = _write_samples(path, encoding)
     got = read_recording(path)
     assert not got.truncated and got.tail_error is None
     assert got.recovered == len(written)
@@ -90,22 +93,46 @@ def test_the_mcap_library_reads_it_with_summary(tmp_path: Path) -> None:
         assert schema is not None and schema.name == schema_name(type(m))
         assert msg.log_time == log and msg.publish_time == m.stamp_ns
         assert msg.sequence == m.seq
-        assert json.loads(msg.data)["seq"] == m.seq
+        assert google_class(schema.data, schema.name).FromString(msg.data).seq == m.seq
         assert channel.metadata["message_type"] == m.TYPE
 
 
-def test_foxglove_conventions(tmp_path: Path) -> None:
+def _check_encodings(reader: Any, schema_encoding: str, message_encoding: str) -> Any:
+    summary = reader.get_summary()
+    assert summary is not None
+    for schema in summary.schemas.values():
+        assert schema.encoding == schema_encoding
+    for channel in summary.channels.values():
+        assert channel.message_encoding == message_encoding
+        assert channel.topic.startswith(f"forcehil/{RIG}/")
+    return summary
+
+
+def test_foxglove_conventions_protobuf(tmp_path: Path) -> None:
+    """Protobuf channels, each schema a FileDescriptorSet naming the message in full."""
     path = tmp_path / "run.mcap"
-    _write_samples(path)
+    written = _write_samples(path)
     with open(path, "rb") as f:
         reader = make_reader(f)
-        summary = reader.get_summary()
-        assert summary is not None
-        for schema in summary.schemas.values():
-            assert schema.encoding == "jsonschema"
-        for channel in summary.channels.values():
-            assert channel.message_encoding == "json"
-            assert channel.topic.startswith(f"forcehil/{RIG}/")
+        summary = _check_encodings(reader, "protobuf", "protobuf")
+        msgs = list(reader.iter_messages(log_time_order=False))
+    for (sch, _, msg), (_, m, _) in zip(msgs, written, strict=True):
+        assert sch is not None
+        g = google_class(sch.data, sch.name).FromString(msg.data)
+        for name, _, _ in wire_fields(type(m)):
+            v, ours = getattr(g, name), getattr(m, name)
+            assert (dict(v) if isinstance(ours, dict) else
+                    tuple(v) if isinstance(ours, tuple) else v) == ours, (sch.name, name)
+    assert {s.name for s in summary.schemas.values()} == {
+        schema_name(c) for c in protocol.MESSAGE_TYPES.values()}
+
+
+def test_foxglove_conventions_json(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    _write_samples(path, "json")
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        _check_encodings(reader, "jsonschema", "json")
         seen = set()
         for sch, _, msg in reader.iter_messages():
             assert sch is not None
@@ -322,8 +349,9 @@ def test_mcap_library_reads_a_truncated_file_sequentially(tmp_path: Path) -> Non
     seqs: list[int] = []
     with open(cut, "rb") as f:
         try:
-            for _, _, msg in NonSeekingReader(f).iter_messages(log_time_order=False):
-                seqs.append(json.loads(msg.data)["seq"])
+            for sch, _, msg in NonSeekingReader(f).iter_messages(log_time_order=False):
+                assert sch is not None
+                seqs.append(google_class(sch.data, sch.name).FromString(msg.data).seq)
         except McapError:
             pass  # the missing footer ends the stream
     assert seqs == list(range(durable))
