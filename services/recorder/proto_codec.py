@@ -273,6 +273,18 @@ _ZERO: dict[int, Any] = {_INT: 0, _FLOAT: 0.0, _BOOL: False, _STR: "", _VEC: (),
                          _BOOLVEC: (), _STRVEC: ()}
 
 
+#: Per class: field number -> (name, kind, the wire type we write it with).
+_BY_NUMBER: dict[type[protocol.Message], dict[int, tuple[str, int, int]]] = {}
+
+
+def _by_number(cls: type[protocol.Message]) -> dict[int, tuple[str, int, int]]:
+    got = _BY_NUMBER.get(cls)
+    if got is None:
+        got = _BY_NUMBER[cls] = {num: (name, kind, _WIRE_TYPE[kind])
+                                 for name, kind, num, _ in _plan(cls)}
+    return got
+
+
 def message_from_proto(
     cls: type[protocol.Message], data: bytes, *, validate: bool = False
 ) -> protocol.Message:
@@ -281,18 +293,23 @@ def message_from_proto(
     message of this form (the reader reports it as a bad record)."""
     # Long: one pass over the fields as they come, dispatching on the field's kind;
     # the kinds share the read position, so splitting would pass it back and forth.
-    by_number = {num: (name, kind) for name, kind, num, _ in _plan(cls)}
+    # One-byte tags and lengths (every field of ours but the longest arrays) are read
+    # inline: this runs for every message read back.
+    by_number = _by_number(cls)
     values: dict[str, Any] = {}
     i, n = 0, len(data)
     try:
         while i < n:
-            tag, i = _read_varint(data, i)
+            tag = data[i]
+            if tag < 0x80:
+                i += 1
+            else:
+                tag, i = _read_varint(data, i)
             field = by_number.get(tag >> 3)
-            wire_type = tag & 7
-            if field is None or wire_type != _WIRE_TYPE[field[1]]:
-                i = _skip(data, i, wire_type)  # unknown, or not the type we write
+            if field is None or tag & 7 != field[2]:
+                i = _skip(data, i, tag & 7)  # unknown, or not the type we write
                 continue
-            name, kind = field
+            name, kind, _ = field
             if kind == _INT:
                 values[name] = _INT64.unpack_from(data, i)[0]
                 i += 8
@@ -303,46 +320,50 @@ def message_from_proto(
                 x, i = _read_varint(data, i)
                 values[name] = x != 0
             else:
-                ln, i = _read_varint(data, i)
-                if i + ln > n:
+                ln = data[i]
+                if ln < 0x80:
+                    i += 1
+                else:
+                    ln, i = _read_varint(data, i)
+                end = i + ln
+                if end > n:
                     raise ValueError(f"{name}: field runs past the end of the message")
-                chunk = data[i:i + ln]
-                i += ln
                 if kind == _VEC:
                     if ln % 8:
                         raise ValueError(f"{name}: {ln} bytes is not a whole number of doubles")
-                    values[name] = values.get(name, ()) + _pack_unpack(ln // 8)(chunk)
+                    got = _unpack_doubles(ln >> 3)(data, i)
+                    values[name] = values[name] + got if name in values else got
                 elif kind == _STR:
-                    values[name] = chunk.decode()
+                    values[name] = data[i:end].decode()
                 elif kind == _BOOLVEC:
-                    values[name] = values.get(name, ()) + tuple(b != 0 for b in chunk)
+                    values[name] = values.get(name, ()) + tuple(b != 0 for b in data[i:end])
                 elif kind == _STRVEC:
-                    values[name] = (*values.get(name, ()), chunk.decode())
+                    values[name] = (*values.get(name, ()), data[i:end].decode())
                 else:
-                    k, v = _map_entry(chunk, kind)
+                    k, v = _map_entry(data[i:end], kind)
                     values.setdefault(name, {})[k] = v
+                i = end
         if i != n:
             raise ValueError("the last field runs past the end of the message")
     except (IndexError, struct.error, UnicodeDecodeError) as exc:
         raise ValueError(f"{cls.__name__}: not a protobuf message of this type: {exc}") from None
-    kwargs: dict[str, Any] = {}
-    for name, kind, _, _ in _plan(cls):
-        v = values[name] if name in values else (
-            {} if kind in (_FLOATMAP, _INTMAP) else _ZERO[kind])
-        kwargs[name] = v
+    if len(values) != len(by_number):  # another writer left proto3 zeros out
+        for name, kind, _, _ in _plan(cls):
+            if name not in values:
+                values[name] = {} if kind in (_FLOATMAP, _INTMAP) else _ZERO[kind]
     if validate:
         for name, wt, _ in wire_fields(cls):
-            kwargs[name] = wt.check(name, kwargs[name])
-    return cls(**kwargs)
+            values[name] = wt.check(name, values[name])
+    return cls(**values)
 
 
-_UNPACK: dict[int, Callable[[bytes], tuple[float, ...]]] = {}
+_UNPACK: dict[int, Callable[[bytes, int], tuple[float, ...]]] = {}
 
 
-def _pack_unpack(n: int) -> Callable[[bytes], tuple[float, ...]]:
+def _unpack_doubles(n: int) -> Callable[[bytes, int], tuple[float, ...]]:
     got = _UNPACK.get(n)
     if got is None:
-        got = _UNPACK[n] = struct.Struct(f"<{n}d").unpack
+        got = _UNPACK[n] = struct.Struct(f"<{n}d").unpack_from
     return got
 
 
