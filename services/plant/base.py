@@ -66,6 +66,14 @@ class Plant(ABC):
     def truth(self) -> PlantTruth:
         """The true state after the last step (or the initial state)."""
 
+    def step_trace(self) -> tuple[tuple[float, ...], tuple[bool, ...], tuple[bool, ...]]:
+        """What a step between two published truths leaves for the next one: the
+        sensor wrench (6 floats, as ``truth().wrench_sensor``) and the two limit
+        flags. A plant that can give them without building the whole truth should."""
+        t = self.truth()
+        return (tuple(float(x) for x in t.wrench_sensor), tuple(t.at_position_limit),
+                tuple(t.at_effort_limit))
+
     @property
     @abstractmethod
     def sim_ns(self) -> int:

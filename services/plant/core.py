@@ -206,10 +206,10 @@ class PlantCore(ServiceCore):
             if self._periods is None or any(t % p == 0 for p in self._periods):
                 out.append(self._truth_out(now_ns))
             else:
-                truth = self.plant.truth()
-                self._trace.extend(_floats(truth.wrench_sensor))
-                self._pos_hits = _or(self._pos_hits, truth.at_position_limit)
-                self._eff_hits = _or(self._eff_hits, truth.at_effort_limit)
+                wrench, at_pos, at_eff = self.plant.step_trace()
+                self._trace.extend(wrench)
+                self._pos_hits = _or(self._pos_hits, at_pos)
+                self._eff_hits = _or(self._eff_hits, at_eff)
         return out
 
     def _step_once(self) -> None:

@@ -12,7 +12,8 @@ POSITION_CONTROL tracks with targetVelocities = qdot and the URDF effort limits.
 
 Truth is read after each step: joint states, the TCP and sensor link frames
 (link frames, not centres of mass), and the wrench from the sum over contact
-points (normal + both friction components), plus the vibration force.
+points (normal + both friction components), plus the vibration force
+(``pybullet_truth``); the full truth is built from those reads when asked.
 """
 
 from __future__ import annotations
@@ -27,7 +28,8 @@ from services.plant.base import Plant, PlantTruth
 from services.plant.disturbance import Disturbance
 from services.plant.environment import Environment
 from services.plant.kinematics import TcpKinematics
-from services.plant.pybullet_config import PlantConfig, SurfaceFrame, cross3, rot_between
+from services.plant.pybullet_config import PlantConfig, SurfaceFrame, rot_between
+from services.plant.pybullet_truth import StepReads, contact_wrench, limit_flags
 from services.plant.quiet import c_stdio_silenced
 
 with c_stdio_silenced():  # the C side prints a build-time banner on import
@@ -166,7 +168,7 @@ class PyBulletPlant(Plant):
         self._limit_hit: list[bool] = [False] * len(self._joints)
         self._last_disturbance = np.zeros(3)
         c.performCollisionDetection()
-        self._truth = self._read_truth()
+        self._set_reads()
 
     @property
     def _bullet(self) -> BulletClient:
@@ -320,16 +322,23 @@ class PyBulletPlant(Plant):
                 self._robot_id,
                 self._tool,
                 f.tolist(),
-                self._truth.tool_position_m.tolist(),
+                list(self._reads.tcp[4]),  # where the last step left the TCP
                 pb.WORLD_FRAME,
                 physicsClientId=cid,
             )
         self._last_disturbance = f
         pb.stepSimulation(physicsClientId=cid)
         self._k += 1
-        self._truth = self._read_truth()
+        self._set_reads()
+
+    def _set_reads(self) -> None:
+        # Read now, build the truth when asked: most steps publish none.
+        self._reads = self._read()
+        self._truth: PlantTruth | None = None
 
     def truth(self) -> PlantTruth:
+        if self._truth is None:
+            self._truth = self._truth_from(self._reads)
         return self._truth
 
     def reset_configuration(self, q: np.ndarray) -> None:
@@ -344,7 +353,7 @@ class PyBulletPlant(Plant):
         self._qdot_cmd = [0.0] * len(self._joints)
         self._limit_hit = [False] * len(self._joints)
         pb.performCollisionDetection(physicsClientId=self._cid)
-        self._truth = self._read_truth()
+        self._set_reads()
 
     @property
     def disturbance_force(self) -> np.ndarray:
@@ -383,14 +392,9 @@ class PyBulletPlant(Plant):
         ls = self._bullet.getLinkState(self._robot_id, self._tool, computeForwardKinematics=1)
         return np.array(ls[4]) + _quat_to_matrix(ls[5]) @ self._tip_centre_local
 
-    def _read_truth(self) -> PlantTruth:
-        # Long: one PyBullet read of the whole ground truth, in the order of the
-        # GroundTruth fields; splitting it would add calls on the 1 kHz path.
-        # Plain float arithmetic throughout: this runs every physics step and numpy's
-        # per-call overhead on 3-vectors exceeds the arithmetic many times over.
+    def _read(self) -> StepReads:
         cid = self._cid
         js = pb.getJointStates(self._robot_id, self._joints, physicsClientId=cid)
-        q_list = [s[0] for s in js]
         sensor, tcp, tool = pb.getLinkStates(
             self._robot_id,
             [self._sensor, self._tcp, self._tool],
@@ -398,44 +402,27 @@ class PyBulletPlant(Plant):
             computeForwardKinematics=1,
             physicsClientId=cid,
         )
-        pt = tcp[4]
-        ps = sensor[4]
-        m = pb.getMatrixFromQuaternion(sensor[5])  # row-major sensor -> base rotation
-        fd = self._last_disturbance
-        fx, fy, fz = float(fd[0]), float(fd[1]), float(fd[2])
-        tsx, tsy, tsz = cross3((pt[0] - ps[0], pt[1] - ps[1], pt[2] - ps[2]), (fx, fy, fz))
-        ttx = tty = ttz = 0.0
-        touching = False
-        for cp in pb.getContactPoints(
+        contacts = pb.getContactPoints(
             bodyA=self._robot_id,
             bodyB=self._surface_id,
             linkIndexA=self._tool,
             physicsClientId=cid,
-        ):
-            # Force on the tool (body A): the normal points from B to A; both friction
-            # directions with their signed magnitudes.
-            n, nv, f1, d1, f2, d2 = cp[9], cp[7], cp[10], cp[11], cp[12], cp[13]
-            f = (
-                n * nv[0] + f1 * d1[0] + f2 * d2[0],
-                n * nv[1] + f1 * d1[1] + f2 * d2[1],
-                n * nv[2] + f1 * d1[2] + f2 * d2[2],
-            )
-            at = cp[5]
-            fx, fy, fz = fx + f[0], fy + f[1], fz + f[2]
-            a = cross3((at[0] - ps[0], at[1] - ps[1], at[2] - ps[2]), f)
-            tsx, tsy, tsz = tsx + a[0], tsy + a[1], tsz + a[2]
-            b = cross3((at[0] - pt[0], at[1] - pt[1], at[2] - pt[2]), f)
-            ttx, tty, ttz = ttx + b[0], tty + b[1], ttz + b[2]
-            touching = touching or cp[8] <= 0.0
-        # Base -> sensor: multiply by the transpose of m.
-        w_sensor = (
-            m[0] * fx + m[3] * fy + m[6] * fz,
-            m[1] * fx + m[4] * fy + m[7] * fz,
-            m[2] * fx + m[5] * fy + m[8] * fz,
-            m[0] * tsx + m[3] * tsy + m[6] * tsz,
-            m[1] * tsx + m[4] * tsy + m[7] * tsz,
-            m[2] * tsx + m[5] * tsy + m[8] * tsz,
         )
+        fd = self._last_disturbance
+        return StepReads(
+            self.sim_ns, js, sensor, tcp, tool, contacts,
+            (float(fd[0]), float(fd[1]), float(fd[2])),
+            pb.getMatrixFromQuaternion(sensor[5]), self._limit_hit,
+        )
+
+    def step_trace(self) -> tuple[tuple[float, ...], tuple[bool, ...], tuple[bool, ...]]:
+        r = self._reads
+        at_pos, at_eff = limit_flags(r, self._lower_tol, self._upper_tol, self._effort_flag)
+        return contact_wrench(r)[0], at_pos, at_eff
+
+    def _truth_from(self, r: StepReads) -> PlantTruth:
+        w_sensor, w_base, touching = contact_wrench(r)
+        tool = r.tool
         mt = pb.getMatrixFromQuaternion(tool[5])
         c0, c1, c2 = self._tip_centre_local_list
         o = tool[4]
@@ -448,23 +435,19 @@ class PyBulletPlant(Plant):
         )
         dist, _ = self.surface.distance_and_normal(centre)
         penetration = max(0.0, self.robot.tip_radius_m - dist)
-        hit = self._limit_hit
-        at_pos = tuple(
-            h or qi <= lo or qi >= hi
-            for h, qi, lo, hi in zip(hit, q_list, self._lower_tol, self._upper_tol, strict=True)
-        )
-        at_eff = tuple(abs(s[3]) >= e for s, e in zip(js, self._effort_flag, strict=True))
+        at_pos, at_eff = limit_flags(r, self._lower_tol, self._upper_tol, self._effort_flag)
+        js, tcp = r.joints, r.tcp
         return PlantTruth(
-            sim_ns=self.sim_ns,
-            q=np.array(q_list),
+            sim_ns=r.sim_ns,
+            q=np.array([s[0] for s in js]),
             qdot=np.array([s[1] for s in js]),
-            tool_position_m=np.array(pt),
+            tool_position_m=np.array(tcp[4]),
             tool_orientation_xyzw=np.array(tcp[5]),
             # The TCP link's inertial origin is its link frame, so the COM velocity
             # PyBullet reports is the TCP's.
             tool_twist=np.array(tcp[6] + tcp[7]),
             wrench_sensor=np.array(w_sensor),
-            wrench_base=np.array((fx, fy, fz, ttx, tty, ttz)),
+            wrench_base=np.array(w_base),
             contact=touching,
             penetration_m=penetration,
             at_position_limit=at_pos,

@@ -291,3 +291,26 @@ def test_config_validation() -> None:
             plant.set_joint_velocity_targets(np.full(7, np.nan))
     finally:
         plant.close()
+
+
+def test_step_trace_is_the_truth_s_wrench_and_flags(arm: tuple[RobotModel, TcpKinematics]) -> None:
+    """Between published truths the core reads step_trace(), not truth(): same bits."""
+    model, kin = arm
+    cfg = PlantConfig(start_height_m=0.001, disturbance=DisturbanceConfig(
+        enabled=True, sine_amplitude_N=(1.0,), sine_frequency_Hz=(20.0,),
+        noise_std_N=(0.2, 0.2, 0.65)))
+    plant = PyBulletPlant(model, _env("curved", 1.2e4), cfg, np.random.default_rng(3))
+    try:
+        v = np.array([0.002, 0.0, -0.01, 0.0, 0.0, 0.0])
+        touched = 0
+        for _ in range(120):
+            _drive(plant, kin, v)
+            wrench, at_pos, at_eff = plant.step_trace()
+            t = plant.truth()
+            assert wrench == tuple(t.wrench_sensor.tolist())
+            assert all(type(x) is float for x in wrench)
+            assert (at_pos, at_eff) == (t.at_position_limit, t.at_effort_limit)
+            touched += t.contact
+        assert touched > 0
+    finally:
+        plant.close()
