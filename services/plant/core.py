@@ -32,6 +32,8 @@ MAX_PENDING_TARGETS = 1024
 
 
 def _or(acc: list[bool], flags: Sequence[bool]) -> list[bool]:
+    if not any(flags):  # the usual step: nothing to add (acc holds bools only)
+        return acc if acc else [False] * len(flags)
     if not acc:
         return [bool(f) for f in flags]
     return [a or bool(f) for a, f in zip(acc, flags, strict=True)]

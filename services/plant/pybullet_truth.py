@@ -12,6 +12,7 @@ per-call overhead on 3-vectors exceeds the arithmetic many times over.
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
@@ -78,6 +79,15 @@ def contact_wrench(r: StepReads) -> tuple[Wrench, Wrench, bool]:
 def limit_flags(r: StepReads, lower_tol: Sequence[float], upper_tol: Sequence[float],
                 effort_flag: Sequence[float]) -> tuple[tuple[bool, ...], tuple[bool, ...]]:
     """Per joint: at (or clipped to) its position limit; at its effort limit."""
+    js = r.joints
+    n = len(js)
+    if not any(r.limit_hit):
+        # The usual step: every joint strictly inside its band and below its effort
+        # flag (the same comparisons as below, negated): the flags are all False.
+        q = [s[0] for s in js]
+        if (all(map(operator.gt, q, lower_tol)) and all(map(operator.lt, q, upper_tol))
+                and all(abs(s[3]) < e for s, e in zip(js, effort_flag, strict=True))):
+            return (False,) * n, (False,) * n
     at_pos = tuple(
         h or s[0] <= lo or s[0] >= hi
         for h, s, lo, hi in zip(r.limit_hit, r.joints, lower_tol, upper_tol, strict=True)
