@@ -10,6 +10,8 @@ first bad field; it never lets a ``KeyError`` or ``TypeError`` escape.
 from __future__ import annotations
 
 import dataclasses
+import threading
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 import msgpack
@@ -52,12 +54,45 @@ def wire_fields(cls: type[Message]) -> tuple[tuple[str, WireType, bool], ...]:
     return cached
 
 
-def encode(msg: Message) -> bytes:
-    """Serialise ``msg`` to MessagePack bytes."""
+#: Per class: (field name, the wire type's ``encode``, or None where it is the identity).
+_ENCODERS: dict[type[Message], tuple[tuple[str, Callable[[Any], Any] | None], ...]] = {}
+_NO_DICT: dict[str, Any] = {}
+
+
+def _encoders(cls: type[Message]) -> tuple[tuple[str, Callable[[Any], Any] | None], ...]:
+    got = _ENCODERS.get(cls)
+    if got is None:
+        got = _ENCODERS[cls] = tuple(
+            (name, None if type(wt).encode is WireType.encode else wt.encode)
+            for name, wt, _ in wire_fields(cls))
+    return got
+
+
+def _encode_reference(msg: Message) -> bytes:
+    """:func:`encode` without its shortcuts: what it must give byte for byte (tests)."""
     data: dict[str, Any] = {"v": list(PROTOCOL_VERSION), "type": msg.TYPE}
     for name, wt, _ in wire_fields(type(msg)):
         data[name] = wt.encode(getattr(msg, name))
     return msgpack.packb(data, use_bin_type=True)
+
+
+def encode(msg: Message) -> bytes:
+    """Serialise ``msg`` to MessagePack bytes."""
+    # Every message of every service goes through here (1 kHz x several streams):
+    # the fields' encoders are looked up once per class and identities skipped.
+    data: dict[str, Any] = {"v": list(PROTOCOL_VERSION), "type": msg.TYPE}
+    d = getattr(msg, "__dict__", _NO_DICT)
+    for name, enc in _encoders(type(msg)):
+        v = d[name] if name in d else getattr(msg, name)
+        data[name] = v if enc is None else enc(v)
+    packer = getattr(_PACKERS, "packer", None)
+    if packer is None:
+        packer = _PACKERS.packer = msgpack.Packer(use_bin_type=True)
+    return packer.pack(data)
+
+
+#: One Packer per thread (a Packer is not thread-safe; building one per call costs ~1 µs).
+_PACKERS = threading.local()
 
 
 def _unpack(payload: bytes | bytearray | memoryview) -> dict[str, Any]:

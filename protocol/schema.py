@@ -176,7 +176,7 @@ class Vec(WireType):
         return _finite_vec(name, value)
 
     def encode(self, value: Any) -> list[float]:
-        return [float(v) for v in value]
+        return list(map(float, value))
 
 
 _NUMBER_TYPES = frozenset((float, int))
@@ -216,7 +216,7 @@ class BoolVec(WireType):
         return tuple(out)
 
     def encode(self, value: Any) -> list[bool]:
-        return [bool(v) for v in value]
+        return list(map(bool, value))
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ from protocol import (
     decode_any,
     encode,
 )
-from protocol.codec import wire_fields
+from protocol.codec import _encode_reference, wire_fields
 from protocol.schema import (
     Bool,
     BoolVec,
@@ -88,10 +88,23 @@ def test_round_trip_every_type(cls: type[protocol.Message]) -> None:
     @given(message_strategy(cls))
     def check(msg: protocol.Message) -> None:
         data = encode(msg)
+        assert data == _encode_reference(msg)  # the fast path writes the same bytes
         assert decode(data, cls) == msg
         assert decode_any(data) == msg
 
     check()
+
+
+def test_encode_converts_as_the_wire_types_say() -> None:
+    """ints and numpy floats in float fields go out as floats, on both paths."""
+    import numpy as np
+
+    msg = protocol.WrenchSample(seq=1, stamp_ns=2, source="s", sample_ns=1,
+                                force_N=(1, np.float64(2.5), -0.0),  # type: ignore[arg-type]
+                                torque_Nm=(0.0, 0.0, 0.0))
+    data = encode(msg)
+    assert data == _encode_reference(msg)
+    assert [type(x) for x in msgpack.unpackb(data)["force_N"]] == [float, float, float]
 
 
 def sample() -> protocol.WrenchSample:
