@@ -1,8 +1,10 @@
 """Cost of one PyBullet plant step in contact, with the ground-truth extraction.
 
-Prints, per robot: median and p90 microseconds per step (step + truth, i.e.
-PyBulletPlant.step()), the same with the GroundTruth message built, and the
-faster-than-real-time factor (physics step / median step cost). The arm slides at
+Prints, per robot: median and p90 microseconds per step (``PyBulletPlant.step()``:
+PyBullet's step and the reads every step makes; the full truth is built only when
+asked), the same with the truth and its GroundTruth message built (what a plant
+publishing every step does), and the faster-than-real-time factor (physics step /
+median cost). The arm slides at
 5 mm/s in contact on a flat 5e3 N/m surface, driven through precomputed joint
 velocities so the figures are the plant's own (no Jacobian solve).
 
@@ -22,10 +24,13 @@ from services.plant.core import ground_truth_message
 from services.plant.environment import load_environment
 from services.plant.pybullet_plant import PlantConfig, PyBulletPlant
 
-__all__ = ["main"]
+__all__ = ["main", "measure"]
 
 
-def _bench(name: str, steps: int) -> None:
+def measure(name: str, steps: int = 3000) -> dict[str, float]:
+    """Median µs of one 1 ms plant step in contact: ``step_us`` (PyBullet's step and
+    the reads the plant makes every step), ``truth_msg_us`` (that plus the full truth
+    and its GroundTruth message, what a plant publishing every step does), ``p90_us``."""
     plant = PyBulletPlant(robot_model(name), load_environment("flat_iron_box_shell"),
                           PlantConfig(start_height_m=-0.002))
     try:
@@ -44,15 +49,18 @@ def _bench(name: str, steps: int) -> None:
             per_step.append((t1 - t0) / 1e3)
             per_msg.append((t2 - t0) / 1e3)
         assert plant.truth().contact
-        med = statistics.median(per_step)
-        p90 = statistics.quantiles(per_step, n=10)[-1]
-        med_msg = statistics.median(per_msg)
-        dt_us = plant.step_ns / 1e3
-        print(f"{name:10s} step+truth median {med:6.1f} us  p90 {p90:6.1f} us  "
-              f"+GroundTruth msg {med_msg:6.1f} us  "
-              f"faster than real time x{dt_us / med:5.1f} (x{dt_us / med_msg:5.1f} with msg)")
+        return {"step_us": statistics.median(per_step),
+                "p90_us": statistics.quantiles(per_step, n=10)[-1],
+                "truth_msg_us": statistics.median(per_msg), "dt_us": plant.step_ns / 1e3}
     finally:
         plant.close()
+
+
+def _bench(name: str, steps: int) -> None:
+    m = measure(name, steps)
+    print(f"{name:10s} step median {m['step_us']:6.1f} us  p90 {m['p90_us']:6.1f} us  "
+          f"+truth +GroundTruth msg {m['truth_msg_us']:6.1f} us  faster than real time "
+          f"x{m['dt_us'] / m['step_us']:5.1f} (x{m['dt_us'] / m['truth_msg_us']:5.1f} with msg)")
 
 
 def main() -> None:

@@ -83,7 +83,8 @@ def load_profile(name: str, overrides: Sequence[str] = (), duration_s: float | N
             # Config versions that do not resolve a named robot given by --set: the
             # Group 3 scenario is the same stack (Xmate7Pro, 4 ms sensor, 1 ms robot).
             return load_scenario("group3_flat", list(overrides), duration_s=duration_s)
-    raise ValueError(f"profile: {name!r} is not one of {list(PROFILES)}")
+    # Any other name is a scenario (group3_flat: the paper's 1 kHz Xmate7Pro stack).
+    return load_scenario(name, list(overrides), duration_s=duration_s)
 
 
 def delay_overrides(delay_ms: float) -> list[str]:
@@ -120,6 +121,11 @@ class RunFidelity:
     notes: list[str] = field(default_factory=list)
     rtf: float = math.nan
     loadavg: float = math.nan
+    #: simulated span / wall span of the plant's truth as the recorder got it: 1.0 when
+    #: the rig kept its clock, below when it fell behind (start-up not counted).
+    keep_up: float = math.nan
+    #: the plant's overruns per physics step of the run.
+    overrun_share: float = math.nan
 
 
 def _stats_last(items: Sequence[Any]) -> dict[str, ServiceStats]:
@@ -163,12 +169,19 @@ def analyse_recording(path: Path, s: Scenario, *, skip_s: float = 0.5) -> RunFid
             lat["truth"].append(it.log_time_ns - m.stamp_ns)
     out = RunFidelity(profile="", delay_ms=math.nan)
     out.links = {k: Dist.of(v) for k, v in lat.items()}
+    truth = [(it.message.stamp_ns, it.log_time_ns) for it in rec
+             if isinstance(it.message, GroundTruth) and it.message.stamp_ns >= skip]
+    if len(truth) > 1 and truth[-1][1] > truth[0][1]:
+        out.keep_up = (truth[-1][0] - truth[0][0]) / (truth[-1][1] - truth[0][1])
     if off_grid:
         out.notes.append(f"{off_grid} wrench samples published off their scheduled delivery "
                          "instant (a late sensor timer coalesced deliveries)")
     for name, st in _stats_last(rec).items():
         if name in SERVICES:
             out.services[name] = dict(st.values)
+    plant = out.services.get("plant", {})
+    if "overruns" in plant and s.duration_s > 0:
+        out.overrun_share = plant["overruns"] / (s.duration_s * 1e9 / step_ns)
     if rec.truncated:
         out.notes.append(f"recording truncated: {rec.tail_error}")
     return out
@@ -267,10 +280,12 @@ def format_tables(results: Sequence[RunFidelity]) -> str:
             conf = "–" if name == "truth" else f"{r.delay_ms:g}"
             lines.append(f"| {r.profile} | {conf} | {label} | {d.n} | {_ms(d.p50_ns)} | "
                          f"{_ms(d.p99_ns)}{_flag(d.p99_ns)} | {_ms(d.max_ns)} |")
-    lines += ["", "| profile | links | rtf | load avg (1 min) | notes |",
-              "|---|---:|---:|---:|---|"]
+    lines += ["", "| profile | links | rtf (with start-up) | kept up (sim / wall span) | "
+              "plant overruns / steps | load avg (1 min) | notes |",
+              "|---|---:|---:|---:|---:|---:|---|"]
     for r in results:
-        lines.append(f"| {r.profile} | {r.delay_ms:g} | {r.rtf:.3f} | {r.loadavg:.2f} | "
+        lines.append(f"| {r.profile} | {r.delay_ms:g} | {r.rtf:.3f} | {r.keep_up:.4f} | "
+                     f"{100 * r.overrun_share:.2f} % | {r.loadavg:.2f} | "
                      f"{'; '.join(r.notes) or ''} |")
     return "\n".join(lines)
 

@@ -1,7 +1,9 @@
 """``forcehil bench``: run the benchmark scripts and print their tables.
 
-``--what`` (repeatable) picks from plant | speed | transport | realtime | scale
-(default: transport and realtime, the quick timing figures). Each benchmark is a
+``--what`` (repeatable) picks from plant | speed | transport | realtime | scale |
+targets (default: transport and realtime, the quick timing figures); ``targets`` is
+every row of issue 16's table in one sequence (about 20 minutes: it runs the paper
+and a suite). Each benchmark is a
 script in ``benchmarks/`` that prints figures measured side by side in one run;
 ``plant`` and ``speed`` are run as scripts (subprocess, their own output), the other
 three are imported and called so their tables are also written to ``--out``.
@@ -19,7 +21,7 @@ from types import ModuleType
 
 __all__ = ["BENCHES", "bench_command"]
 
-BENCHES: tuple[str, ...] = ("plant", "speed", "transport", "realtime", "scale")
+BENCHES: tuple[str, ...] = ("plant", "speed", "transport", "realtime", "scale", "targets")
 REPO = Path(__file__).resolve().parents[2]
 BENCH_DIR = REPO / "benchmarks"
 
@@ -62,7 +64,7 @@ def bench_command(args: argparse.Namespace) -> int:
     status = 0
     for w in what:
         print(f"\n## {w}\n", flush=True)
-        if w in ("plant", "speed"):
+        if w in ("plant", "speed", "targets"):
             rc = _script(w)
             if rc != 0:
                 print(f"bench_{w}.py exited with status {rc}", file=sys.stderr)

@@ -183,7 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--what",
         action="append",
         default=[],
-        choices=["plant", "speed", "transport", "realtime", "scale"],
+        choices=["plant", "speed", "transport", "realtime", "scale", "targets"],
     )
     p.add_argument("--out", default="out/bench")
 
