@@ -54,6 +54,7 @@ __all__ = [
     "case_metrics",
     "check_claims",
     "check_targets",
+    "expected_cost",
     "paper_command",
     "paper_scenarios",
     "render_markdown",
@@ -152,6 +153,14 @@ def _case_line(r: Mapping[str, Any]) -> str:
     return f"mean {fmt(m.get('mean_force_N'))} N, std {fmt(m.get('std_force_N'))} N"
 
 
+def expected_cost(s: Scenario) -> float:
+    """A case's cost, relative: its simulated seconds times the work of one, which the
+    robot server's rate sets (a 1 kHz Xmate7Pro case costs about 3x a 125 Hz UR5 one
+    of the same length; measured, docs/BENCHMARKS.md)."""
+    robot_hz = 1000.0 / s.robot.server.period_ms
+    return s.duration_s * (1.0 + robot_hz / 500.0)
+
+
 def run_paper(names: Sequence[str], *, runtime: str, jobs: int, out: Path | str,
               duration_s: float | None = None, command: str = "", cluster: str | None = None,
               fetch_recordings: bool = False,
@@ -184,7 +193,10 @@ def run_paper(names: Sequence[str], *, runtime: str, jobs: int, out: Path | str,
         pool = make_executor(jobs, cluster, on_failure=paper_lost_case,
                              fetch_dir=paper_case_dir if fetch_recordings else None)
         try:
-            futs = {pool.submit(_run_one, scenarios[n], runtime, str(out)): n for n in names}
+            # Longest first, so no long case is left running alone at the end while
+            # the other workers idle (results are reported in the paper's order anyway).
+            futs = {pool.submit(_run_one, scenarios[n], runtime, str(out)): n
+                    for n in sorted(names, key=lambda n: -expected_cost(scenarios[n]))}
             for fut in concurrent.futures.as_completed(futs):
                 finished(fut.result())
         except BaseException:

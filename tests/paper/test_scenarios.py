@@ -76,3 +76,13 @@ def test_published_numbers() -> None:
         10.04, 0.25, 15.93)
     assert got["group3_slope"].max_N == 11.30
     assert (got["group4_curved_nvts"].std_N, got["group4_curved_impc"].std_N) == (1.90, 1.37)
+
+
+def test_the_1khz_cases_are_started_first() -> None:
+    """The pool gets the costly Xmate7Pro cases (1 kHz robot server) before the UR5 ones."""
+    from services.apps.paper import expected_cost
+
+    names = paper_scenarios()
+    by_cost = sorted(names, key=lambda n: -expected_cost(load_scenario(n)))
+    xmate = [n for n in names if n.startswith(("group3", "group4"))]
+    assert len(xmate) == 9 and set(by_cost[:9]) == set(xmate)
