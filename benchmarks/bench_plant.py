@@ -29,8 +29,10 @@ __all__ = ["main", "measure"]
 
 def measure(name: str, steps: int = 3000) -> dict[str, float]:
     """Median µs of one 1 ms plant step in contact: ``step_us`` (PyBullet's step and
-    the reads the plant makes every step), ``truth_msg_us`` (that plus the full truth
-    and its GroundTruth message, what a plant publishing every step does), ``p90_us``."""
+    the reads the plant makes every step), ``truth_us`` (that plus the full truth: what
+    a step cost before the truth was built lazily, issue 16's "plant alone"),
+    ``truth_msg_us`` (plus its GroundTruth message, what a plant publishing every step
+    does), ``p90_us`` (of ``step_us``)."""
     plant = PyBulletPlant(robot_model(name), load_environment("flat_iron_box_shell"),
                           PlantConfig(start_height_m=-0.002))
     try:
@@ -39,18 +41,23 @@ def measure(name: str, steps: int = 3000) -> dict[str, float]:
         for _ in range(200):
             plant.step()
         per_step = []
+        per_truth = []
         per_msg = []
         for i in range(steps):
             t0 = time.perf_counter_ns()
             plant.step()
             t1 = time.perf_counter_ns()
-            ground_truth_message(plant.truth(), i, plant.sim_ns)
+            truth = plant.truth()
             t2 = time.perf_counter_ns()
+            ground_truth_message(truth, i, plant.sim_ns)
+            t3 = time.perf_counter_ns()
             per_step.append((t1 - t0) / 1e3)
-            per_msg.append((t2 - t0) / 1e3)
+            per_truth.append((t2 - t0) / 1e3)
+            per_msg.append((t3 - t0) / 1e3)
         assert plant.truth().contact
         return {"step_us": statistics.median(per_step),
                 "p90_us": statistics.quantiles(per_step, n=10)[-1],
+                "truth_us": statistics.median(per_truth),
                 "truth_msg_us": statistics.median(per_msg), "dt_us": plant.step_ns / 1e3}
     finally:
         plant.close()
@@ -59,8 +66,9 @@ def measure(name: str, steps: int = 3000) -> dict[str, float]:
 def _bench(name: str, steps: int) -> None:
     m = measure(name, steps)
     print(f"{name:10s} step median {m['step_us']:6.1f} us  p90 {m['p90_us']:6.1f} us  "
-          f"+truth +GroundTruth msg {m['truth_msg_us']:6.1f} us  faster than real time "
-          f"x{m['dt_us'] / m['step_us']:5.1f} (x{m['dt_us'] / m['truth_msg_us']:5.1f} with msg)")
+          f"+truth {m['truth_us']:6.1f} us  +GroundTruth msg {m['truth_msg_us']:6.1f} us  "
+          f"faster than real time x{m['dt_us'] / m['step_us']:5.1f} "
+          f"(x{m['dt_us'] / m['truth_us']:5.1f} with truth)")
 
 
 def main() -> None:

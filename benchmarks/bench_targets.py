@@ -8,8 +8,9 @@ sees the machine the others saw; the plant-alone figure of the same run comes
 first, since absolute figures mean little without it (issue 16: quote ratios).
 The rows:
 
-- plant alone: ``bench_plant.measure`` (PyBullet's step and the reads of every
-  step; and with the full truth and its message);
+- plant alone: ``bench_plant.measure``, three times each, interleaved: a step with
+  its full truth (issue 16's "plant alone", what a step cost before the truth was
+  built lazily), and the step with the reads only (the strict ceiling);
 - in-process rtf, with the MCAP recorder (``run_scenario(..., "inprocess")``) and
   without any sink (``run_inprocess`` of the same cores): group3_flat, and the UR5
   default as a ratio of the plant alone;
@@ -137,13 +138,18 @@ def measure_all(seconds: float = 8.0, repeats: int = 2, realtime_s: float = 10.0
     base = out if out is not None else Path(tempfile.mkdtemp(prefix="bench_targets_"))
     rows: list[Row] = []
     say("plant alone")
-    plant = {n: bench_plant.measure(n) for n in ("ur5", "xmate7pro")}
-    ceiling = {n: m["dt_us"] / m["step_us"] for n, m in plant.items()}
-    rows.append(("plant alone, UR5 / Xmate7Pro: µs per 1 ms step (with truth and message)",
-                 "benchmarks/bench_plant.py",
-                 " / ".join(f"{plant[n]['step_us']:.0f} ({plant[n]['truth_msg_us']:.0f})"
+    # Three interleaved measurements each, medians: the figure every ratio hangs on.
+    reps = [{n: bench_plant.measure(n, 2000) for n in ("ur5", "xmate7pro")} for _ in range(3)]
+    plant = {n: {k: statistics.median(r[n][k] for r in reps) for k in reps[0][n]}
+             for n in reps[0]}
+    ceiling = {n: m["dt_us"] / m["truth_us"] for n, m in plant.items()}
+    strict = {n: m["dt_us"] / m["step_us"] for n, m in plant.items()}
+    rows.append(("plant alone, UR5 / Xmate7Pro: µs per 1 ms step with its truth (step and "
+                 "reads only)", "benchmarks/bench_plant.py",
+                 " / ".join(f"{plant[n]['truth_us']:.0f} ({plant[n]['step_us']:.0f})"
                             for n in plant)
-                 + f" = rtf {ceiling['ur5']:.1f} / {ceiling['xmate7pro']:.1f}", "—", None))
+                 + f" = rtf {ceiling['ur5']:.1f} / {ceiling['xmate7pro']:.1f} "
+                   f"({strict['ur5']:.1f} / {strict['xmate7pro']:.1f})", "—", None))
     say("in-process")
     lk = f"benchmarks/bench_lockstep.py --repeats {repeats} --seconds {seconds:g}"
     g3 = _median_rtf("group3_flat", "inprocess", seconds, repeats)
@@ -153,10 +159,12 @@ def measure_all(seconds: float = 8.0, repeats: int = 2, realtime_s: float = 10.0
                  ">= 5", _ok(g3, 5.0)))
     ur = _median_rtf("default-pybullet", "inprocess", seconds, repeats)
     ur_bare = _bare_inprocess_rtf("default-pybullet", seconds)
-    rows.append(("in-process / plant-alone rtf, UR5 default: recorder on (no sink)",
+    rows.append(("in-process / plant-alone rtf, UR5 default: recorder on (no sink); "
+                 "against the step and reads only",
                  f"{lk} --modes inprocess --only default-pybullet",
                  f"{ur:.2f} / {ceiling['ur5']:.1f} = {ur / ceiling['ur5']:.2f} "
-                 f"({ur_bare / ceiling['ur5']:.2f})", ">= 0.8", _ok(ur / ceiling["ur5"], 0.8)))
+                 f"({ur_bare / ceiling['ur5']:.2f}); {ur / strict['ur5']:.2f} "
+                 f"({ur_bare / strict['ur5']:.2f})", ">= 0.8", _ok(ur / ceiling["ur5"], 0.8)))
     say("lockstep")
     for case, target in (("default-pybullet", 8.0), ("group3_flat", 3.0)):
         built = _median_rtf(case, "hosted", seconds, repeats)
