@@ -11,9 +11,9 @@ The rows:
 - plant alone: ``bench_plant.measure``, three times each, interleaved: a step with
   its full truth (issue 16's "plant alone", what a step cost before the truth was
   built lazily), and the step with the reads only (the strict ceiling);
-- in-process rtf, with the MCAP recorder (``run_scenario(..., "inprocess")``) and
-  without any sink (``run_inprocess`` of the same cores): group3_flat, and the UR5
-  default as a ratio of the plant alone;
+- in-process rtf of ``run_inprocess`` with the MCAP recorder (the sink
+  ``run_scenario`` uses) and without any sink, alternating in one interpreter:
+  group3_flat, and the UR5 default as a ratio of the plant alone;
 - lockstep rtf, built-in controller (hosted: the emulated hardware beside the clock
   master, the controller a process) and the same law in an external process that
   speaks only the wire (``bench_lockstep``'s modes ``hosted`` / ``external``);
@@ -65,23 +65,38 @@ def _median_rtf(case: str, mode: str, seconds: float, repeats: int) -> float:
                              for _ in range(repeats))
 
 
-def _bare_inprocess_rtf(case: str, seconds: float) -> float:
-    """rtf of ``run_inprocess`` with no sink (no recorder): the cores alone."""
+def _inprocess_rtf(case: str, seconds: float, repeats: int) -> tuple[float, float]:
+    """Median rtf of ``run_inprocess`` with the MCAP recorder (the sink ``run_scenario``
+    uses) and with no sink, alternating in one fresh interpreter so both see the same
+    machine; fresh cores every run."""
     code = (
-        "import sys, time\n"
+        "import statistics, sys, tempfile, time\n"
         "from services.assembly import build_cores\n"
         "from services.config.scenario import load_scenario\n"
+        "from services.recorder.outputs import RecorderSink\n"
         "from services.runtime.inprocess import run_inprocess\n"
         f"name, ov = {bench_lockstep.CASES[case]!r}\n"
-        f"s = load_scenario(name, ov, duration_s={seconds!r})\n"
-        "cores = build_cores(s)\n"
-        "t0 = time.perf_counter(); run_inprocess(cores, s.duration_ns, None, rig=s.rig)\n"
-        "print(s.duration_s / (time.perf_counter() - t0))\n")
+        "res = {True: [], False: []}\n"
+        f"for _ in range({repeats}):\n"
+        "    for rec in (True, False):\n"
+        f"        s = load_scenario(name, ov, duration_s={seconds!r})\n"
+        "        cores = build_cores(s)\n"
+        "        with tempfile.TemporaryDirectory() as d:\n"
+        "            sink = RecorderSink.open(d + '/r.mcap', rig=s.rig) if rec else None\n"
+        "            t0 = time.perf_counter()\n"
+        "            run_inprocess(cores, s.duration_ns, sink, rig=s.rig)\n"
+        "            res[rec].append(s.duration_s / (time.perf_counter() - t0))\n"
+        "            if sink is not None:\n"
+        "                sink.stop()\n"
+        "        for c in cores:\n"
+        "            getattr(getattr(c, 'plant', None), 'close', lambda: None)()\n"
+        "print(statistics.median(res[True]), statistics.median(res[False]))\n")
     p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                        timeout=3600, env={**os.environ, "PYTHONPATH": str(ROOT)})
     if p.returncode != 0:
-        raise RuntimeError(f"bare in-process run of {case} failed:\n{p.stderr[-2000:]}")
-    return float(p.stdout.strip().splitlines()[-1])
+        raise RuntimeError(f"in-process runs of {case} failed:\n{p.stderr[-2000:]}")
+    with_rec, bare = map(float, p.stdout.strip().splitlines()[-1].split())
+    return with_rec, bare
 
 
 def _timed(cmd: Sequence[str]) -> tuple[float, int]:
@@ -152,16 +167,13 @@ def measure_all(seconds: float = 8.0, repeats: int = 2, realtime_s: float = 10.0
                    f"({strict['ur5']:.1f} / {strict['xmate7pro']:.1f})", "—", None))
     say("in-process")
     lk = f"benchmarks/bench_lockstep.py --repeats {repeats} --seconds {seconds:g}"
-    g3 = _median_rtf("group3_flat", "inprocess", seconds, repeats)
-    g3_bare = _bare_inprocess_rtf("group3_flat", seconds)
-    rows.append(("in-process rtf, group3_flat, recorder on (no sink)",
-                 f"{lk} --modes inprocess --only group3_flat", f"{g3:.2f} ({g3_bare:.2f})",
-                 ">= 5", _ok(g3, 5.0)))
-    ur = _median_rtf("default-pybullet", "inprocess", seconds, repeats)
-    ur_bare = _bare_inprocess_rtf("default-pybullet", seconds)
+    g3, g3_bare = _inprocess_rtf("group3_flat", seconds, repeats)
+    ip = f"benchmarks/bench_targets.py --seconds {seconds:g} --repeats {repeats}"
+    rows.append(("in-process rtf, group3_flat, recorder on (no sink)", ip,
+                 f"{g3:.2f} ({g3_bare:.2f})", ">= 5", _ok(g3, 5.0)))
+    ur, ur_bare = _inprocess_rtf("default-pybullet", seconds, repeats)
     rows.append(("in-process / plant-alone rtf, UR5 default: recorder on (no sink); "
-                 "against the step and reads only",
-                 f"{lk} --modes inprocess --only default-pybullet",
+                 "against the step and reads only", ip,
                  f"{ur:.2f} / {ceiling['ur5']:.1f} = {ur / ceiling['ur5']:.2f} "
                  f"({ur_bare / ceiling['ur5']:.2f}); {ur / strict['ur5']:.2f} "
                  f"({ur_bare / strict['ur5']:.2f})", ">= 0.8", _ok(ur / ceiling["ur5"], 0.8)))
