@@ -70,6 +70,8 @@ _PACKAGE = "forcehil"
 _INT, _FLOAT, _BOOL, _STR, _VEC, _BOOLVEC, _STRVEC, _FLOATMAP, _INTMAP = range(9)
 # Protobuf wire types.
 _WT_VARINT, _WT_I64, _WT_LEN, _WT_I32 = 0, 1, 2, 5
+#: Kinds written as one record per element (not packed).
+_REPEATED = frozenset((_STRVEC, _FLOATMAP, _INTMAP))
 _U64 = (1 << 64) - 1
 _I64_SIGN = 1 << 63
 
@@ -174,6 +176,9 @@ def message_to_proto(msg: protocol.Message) -> bytes:
     d = getattr(msg, "__dict__", _NO_DICT)
     for name, kind, _, key in _plan(type(msg)):
         v = d[name] if name in d else getattr(msg, name)
+        if kind in _REPEATED:  # one record per element, each with the key
+            _encode_repeated(parts, name, kind, key, v)
+            continue
         append(key)
         if kind == _VEC:
             n = len(v)
@@ -191,12 +196,9 @@ def message_to_proto(msg: protocol.Message) -> bytes:
             append(_str_bytes(v))
         elif kind == _BOOL:
             append(b"\x01" if v else b"\x00")
-        elif kind == _BOOLVEC:
+        else:  # _BOOLVEC
             append(_varint(len(v)))
             append(bytes(map(bool, v)))
-        else:
-            parts.pop()  # repeated records: each element carries the key itself
-            _encode_repeated(parts, name, kind, key, v)
     return b"".join(parts)
 
 
