@@ -3,11 +3,16 @@
 FROM python:3.11-slim
 ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 MPLBACKEND=Agg
 WORKDIR /opt/forcehil
-COPY pyproject.toml README.md ./
+# The locked versions (uv.lock), as scripts/setup.sh installs them, so that a recording
+# made in the image has the bits of one made from a clone.
+COPY pyproject.toml uv.lock README.md ./
+RUN pip install --no-cache-dir uv==0.13.15 \
+    && uv export --locked --no-emit-project --extra cluster --extra mujoco -o /tmp/locked.txt \
+    && uv pip install --system --no-cache -r /tmp/locked.txt
 COPY protocol ./protocol
 COPY services ./services
 COPY configs ./configs
-RUN pip install --no-cache-dir -e ".[cluster]" \
+RUN uv pip install --system --no-cache --no-deps -e . \
     && python -c "import services.models as m; [m.robot_model(n) for n in m.robot_names()]"
 ENV FORCEHIL_CONFIG_DIR=/opt/forcehil/configs
 ENTRYPOINT ["forcehil"]
