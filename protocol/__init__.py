@@ -20,6 +20,7 @@ from protocol.errors import (
 from protocol.keys import (
     PREFIX,
     RECORDER_COUNTS,
+    ROBOT_UNLOCK,
     TOPIC_TYPES,
     Topic,
     key,
@@ -41,6 +42,7 @@ from protocol.messages import (
     RobotState,
     ServiceStats,
     StepDone,
+    UnlockReply,
     VelocityCommand,
     WrenchSample,
 )
@@ -52,6 +54,7 @@ __all__ = [
     "PROTOCOL_VERSION",
     "RECORDER_COUNTS",
     "ROBOT_MODES",
+    "ROBOT_UNLOCK",
     "TOPIC_TYPES",
     "ClockTick",
     "DecodeError",
@@ -68,6 +71,7 @@ __all__ = [
     "ServiceStats",
     "StepDone",
     "Topic",
+    "UnlockReply",
     "UnsupportedVersion",
     "VelocityCommand",
     "WrenchSample",

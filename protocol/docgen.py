@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from protocol.codec import encode, wire_fields
-from protocol.keys import RECORDER_COUNTS, TOPIC_TYPES, Topic
+from protocol.keys import RECORDER_COUNTS, ROBOT_UNLOCK, TOPIC_TYPES, Topic
 from protocol.messages import (
     ClockTick,
     Event,
@@ -23,6 +23,7 @@ from protocol.messages import (
     RobotState,
     ServiceStats,
     StepDone,
+    UnlockReply,
     VelocityCommand,
     WrenchSample,
 )
@@ -123,6 +124,13 @@ EXAMPLES: dict[type[Message], Message] = {
         values={"overruns": 0.0},
         notes=("realtime",),
     ),
+    UnlockReply: UnlockReply(
+        seq=0,
+        stamp_ns=13_300_000_000,
+        source="robot_server",
+        accepted=False,
+        reason="refused: 2.0 s since the stop, the minimum is 5.0 s",
+    ),
 }
 
 
@@ -185,7 +193,11 @@ def render() -> str:
               "MessagePack map `{\"counts\": {key: messages recorded}, \"invalid\": "
               "{key: undecodable payloads}, \"alive\": [services it sees]}` (the launcher "
               "starts a run once the recorder sees every service, and ends it once the "
-              "recorder holds every message).", "", "## Messages", ""]
+              "recorder holds every message).", "",
+              f"The robot server answers a Zenoh get on `forcehil/<rig>/{ROBOT_UNLOCK}` "
+              "(no payload) with one `unlock_reply` (UnlockReply): the operator's request to "
+              "release a protective stop, accepted or refused with the reason (section "
+              "\"Protective stop and unlock\").", "", "## Messages", ""]
     for cls, example in EXAMPLES.items():
         docs = _field_docs(cls)
         summary = (inspect.getdoc(cls) or "").split("\n\n")[0].replace("\n", " ")

@@ -25,6 +25,7 @@ from protocol.messages import (
 __all__ = [
     "PREFIX",
     "RECORDER_COUNTS",
+    "ROBOT_UNLOCK",
     "TOPIC_TYPES",
     "Topic",
     "key",
@@ -94,6 +95,10 @@ def rig_key(rig: str, relative: str) -> str:
 #: The recorder's queryable (rig-relative): replies a MessagePack map
 #: ``{"counts": {key: n}, "invalid": {key: n}, "alive": [service, ...]}``.
 RECORDER_COUNTS = "recorder/counts"
+
+#: The robot server's queryable (rig-relative): a get (no payload needed) asks it to
+#: release a protective stop; the reply is the MessagePack of an ``UnlockReply``.
+ROBOT_UNLOCK = "robot/unlock"
 
 
 def liveliness_prefix(rig: str) -> str:

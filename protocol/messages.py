@@ -41,6 +41,7 @@ __all__ = [
     "RobotState",
     "ServiceStats",
     "StepDone",
+    "UnlockReply",
     "VelocityCommand",
     "WrenchSample",
 ]
@@ -52,7 +53,7 @@ PROTOCOL_VERSION: tuple[int, int] = (1, 0)
 #: Modes a robot server reports. ``running``: commands are applied;
 #: ``watchdog_stop``: no valid command within the watchdog time, decelerating
 #: or stopped; ``protective_stop``: a safety limit tripped (force or workspace),
-#: stopped until re-enabled.
+#: stopped until an explicit unlock (``robot/unlock``).
 ROBOT_MODES: tuple[str, ...] = ("running", "watchdog_stop", "protective_stop")
 
 #: Longest wrench trace one GroundTruth may carry (physics steps).
@@ -259,7 +260,7 @@ class Event(Message):
     """Something a service wants the rig (and the recording) to know.
 
     kind: e.g. ``watchdog_stop``, ``protective_stop``, ``rejected_message``,
-        ``reenabled``, ``service_error``, ``run_failed``.
+        ``unlocked``, ``unlock_refused``, ``service_error``, ``run_failed``.
     severity: ``info``, ``warning`` or ``error``.
     detail: human-readable explanation.
     values: numbers that go with it (e.g. ``force_N``, ``count``).
@@ -288,6 +289,21 @@ class ServiceStats(Message):
     notes: tuple[str, ...] = field(default=(), metadata=wire(StrVec()))
 
 
+@dataclass(frozen=True)
+class UnlockReply(Message):
+    """The robot server's answer to an unlock request (a Zenoh get on ``robot/unlock``).
+
+    accepted: the protective stop is released; the robot runs again from rest.
+    reason: why, e.g. ``not in protective stop``, ``refused: 2.0 s since the stop,
+        the minimum is 5.0 s``, ``unlocked 6.0 s after the stop``.
+    """
+
+    TYPE: ClassVar[str] = "unlock_reply"
+
+    accepted: bool = field(metadata=wire(Bool()))
+    reason: str = field(default="", metadata=wire(Str(512)))
+
+
 MESSAGE_TYPES: dict[str, type[Message]] = {
     cls.TYPE: cls
     for cls in (
@@ -300,5 +316,6 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
         StepDone,
         Event,
         ServiceStats,
+        UnlockReply,
     )
 }

@@ -9,16 +9,29 @@ from typing import Any
 
 import msgpack
 
-from protocol import RECORDER_COUNTS, ClockTick, Topic, encode, key, rig_key
+from protocol import (
+    RECORDER_COUNTS,
+    ROBOT_UNLOCK,
+    ClockTick,
+    DecodeError,
+    Topic,
+    UnlockReply,
+    decode,
+    encode,
+    key,
+    rig_key,
+)
 from services.config.scenario import Scenario
 from services.recorder.process import LAUNCHER_NAME
 from services.runtime.realtime import START_T0_KEY, START_UNTIL_KEY
 
 __all__ = [
     "START_MARGIN_NS",
+    "UnlockUnanswered",
     "publish_start",
     "publish_stop",
     "query_recorder",
+    "request_unlock",
     "wait_recorder_quiet",
     "wait_recorder_sees",
 ]
@@ -98,3 +111,31 @@ def wait_recorder_quiet(session: Any, s: Scenario, timeout_s: float,
             last = counts
         time.sleep(0.2)
     return False
+
+
+class UnlockUnanswered(RuntimeError):
+    """Nobody answered an unlock request (no robot server on that rig, or a wrong
+    Zenoh configuration), or the only answers were not an ``UnlockReply``."""
+
+
+def request_unlock(session: Any, rig: str, timeout_s: float = 5.0) -> UnlockReply:
+    """Ask the rig's robot server to release its protective stop (PROTOCOL.md
+    "Protective stop and unlock"): the operator's ``unlock protective stop``.
+
+    Returns the reply, accepted or refused with its reason. Raises
+    :class:`UnlockUnanswered` when no valid reply comes within ``timeout_s``.
+    """
+    if not timeout_s > 0:
+        raise ValueError(f"timeout_s: {timeout_s} must be > 0")
+    k = rig_key(rig, ROBOT_UNLOCK)
+    errors: list[str] = []
+    for r in session.get(k, timeout=timeout_s):
+        try:
+            return decode(r.ok.payload.to_bytes(), UnlockReply)
+        except DecodeError as exc:
+            errors.append(str(exc))
+        except Exception as exc:  # an error reply (r.ok is None): say what it was
+            errors.append(f"{type(exc).__name__}: {exc}")
+    why = f" (invalid replies: {'; '.join(errors)})" if errors else ""
+    raise UnlockUnanswered(f"no robot server answered the unlock request on {k} "
+                           f"within {timeout_s:g} s{why}")

@@ -8,6 +8,7 @@ from pathlib import Path
 from protocol import (
     MESSAGE_TYPES,
     RECORDER_COUNTS,
+    ROBOT_UNLOCK,
     TOPIC_TYPES,
     Topic,
     decode,
@@ -35,7 +36,8 @@ def test_every_key_documented() -> None:
     documented = set(
         re.findall(r"`forcehil/<rig>/([a-z_/]+?)(?:/<service>)?`", section.split("## Messages")[0])
     )
-    assert documented - {"alive"} == {t.value for t in Topic} | {RECORDER_COUNTS}
+    assert documented - {"alive"} == {t.value for t in Topic} | {RECORDER_COUNTS,
+                                                                     ROBOT_UNLOCK}
 
 
 def test_every_field_documented_with_meaning() -> None:

@@ -16,12 +16,15 @@ from protocol import (
     JointTargets,
     Message,
     RobotState,
+    ROBOT_UNLOCK,
     ServiceStats,
     StepDone,
     Topic,
+    UnlockReply,
     VelocityCommand,
     WrenchSample,
     key,
+    rig_key,
 )
 
 __all__ = ["RIG", "SUPPORTED_KEYWORDS", "check_schema", "google_class", "sample_messages",
@@ -85,6 +88,10 @@ def sample_messages() -> list[tuple[str, Message]]:
             seq=1, stamp_ns=2_000_000_000, source="controller",
             values={"period_p50_ns": 8e6, "link.sensor_to_controller.latency_p99_ns": 1.2e6},
             notes=("ünïcode note", ""))),
+        # Not published on the bus (a query's reply), but every type has an encoding.
+        (rig_key(RIG, ROBOT_UNLOCK), UnlockReply(
+            seq=2, stamp_ns=13_300_000_000, source="robot_server", accepted=False,
+            reason="refused: 2.0 s since the stop, the minimum is 5.0 s")),
     ]
     assert {type(m) for _, m in out} == set(protocol.MESSAGE_TYPES.values())
     return out
