@@ -83,7 +83,8 @@ def build_core(name: str, s: Scenario, runtime: str = "inprocess") -> ServiceCor
         server = dataclasses.replace(
             s.robot.server, command_link=s.links.command, state_link=s.links.state
         )
-        return RobotServerCore(server, _kinematics(s), step, rng_for(s.seed, name))
+        return RobotServerCore(server, _kinematics(s), step, rng_for(s.seed, name),
+                               operator=s.operator)
     if name == "controller":
         return ControllerCore(s.controller_config, rng_for(s.seed, name))
     raise ValueError(f"no core named {name!r} (known: {', '.join(CORE_NAMES)})")

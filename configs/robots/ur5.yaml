@@ -23,3 +23,7 @@ server:
   # watch the F/T samples instead. Stops brake at stop_decel_m_s2 (default 4 m/s^2).
   # docs/robot_server.md "Stop model" and "Detection".
   force_limit_source: contact
+  # An unlock (`forcehil unlock`, robot/unlock) is refused until this long after a
+  # protective stop: UR's dashboard server ("unlock protective stop" fails within 5 s
+  # of the stop). docs/robot_server.md "Protective stop and unlock".
+  unlock_min_delay_s: 5.0

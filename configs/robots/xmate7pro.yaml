@@ -17,3 +17,8 @@ server:
   # watch the F/T samples instead. Stops brake at stop_decel_m_s2 (default 4 m/s^2).
   # docs/robot_server.md "Stop model" and "Detection".
   force_limit_source: contact
+  # An unlock (robot/unlock) is refused until this long after a protective stop. An
+  # assumption: ROKAE's xCore SDK example says the controller records diagnostic data
+  # for about 10 s after a collision, and motion can restart only after it (the example
+  # waits 20 s, then powers on and restarts). docs/robot_server.md "Protective stop and unlock".
+  unlock_min_delay_s: 10.0

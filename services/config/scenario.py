@@ -29,7 +29,7 @@ from services.ft_sensor.model import SensorModel
 from services.links.config import LinkConfig
 from services.plant.disturbance import DisturbanceConfig
 from services.plant.environment import Environment
-from services.robot_server.config import RobotServerConfig
+from services.robot_server.config import OperatorConfig, RobotServerConfig
 
 __all__ = [
     "PROFILES_MATCH_NOTE",
@@ -194,6 +194,9 @@ class Scenario:
     dome_top_offset_m: curved surfaces only: the dome's top relative to the contact
         point in the base x-y plane (m); (0, 0) puts the top at the contact point.
     rig: key prefix segment ``forcehil/<rig>/``.
+    operator: a scripted person at the pendant: ``unlock_after_s`` unlocks the
+        robot that long after each protective stop (default: nobody; a stopped
+        run stays stopped).
     reference: the paper's numbers for this case.
     """
 
@@ -214,6 +217,7 @@ class Scenario:
     dome_top_offset_m: tuple[float, float] = (0.0, 0.0)
     rig: str = "default"
     description: str = ""
+    operator: OperatorConfig = field(default_factory=OperatorConfig)
     reference: PaperReference | None = None
 
     def __post_init__(self) -> None:

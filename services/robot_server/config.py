@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from services.links.config import LinkConfig
 from services.robot_server.kinematics import IkConfig
 
-__all__ = ["FORCE_LIMIT_SOURCES", "RobotServerConfig", "WorkspaceBox"]
+__all__ = ["FORCE_LIMIT_SOURCES", "OperatorConfig", "RobotServerConfig", "WorkspaceBox"]
 
 #: What the force limit can watch (``RobotServerConfig.force_limit_source``).
 FORCE_LIMIT_SOURCES: tuple[str, ...] = ("contact", "sensor")
@@ -75,13 +75,13 @@ class RobotServerConfig:
         latency). Either way a trip acts at the next control tick.
     workspace: the TCP box; leaving it (or driving further out) is a
         protective stop.
-    reenable_hold_ms: a protective stop is cleared by zero-twist commands held
-        this long while the robot is at rest and below the force limit.
-    reenable_force_margin_N: after a re-enable in a contact above the limit,
-        the trip threshold is the peak force seen during the zero-twist hold
-        plus this margin (N), until the force falls below the limit: the robot
-        may back off, not push harder, and the reading's jitter at rest (sensor
-        noise, contact solver) does not trip it again.
+    unlock_min_delay_s: an unlock request (``robot/unlock``) is refused until
+        this long after the protective stop (s); UR's dashboard server: 5 s.
+    reenable_force_margin_N: after an unlock in a contact above the limit, the
+        trip threshold is the largest force read while stopped at rest plus this
+        margin (N), until the force falls below the limit: the robot may back
+        off, not push harder, and the reading's jitter at rest (sensor noise,
+        contact solver) does not trip it again.
     orientation_hold_gain_per_s: proportional gain (1/s) of the correction that
         holds the tool on its reference orientation (0 disables).
     ik: damped least squares parameters.
@@ -101,7 +101,7 @@ class RobotServerConfig:
     force_limit_N: float = 50.0
     force_limit_source: str = "contact"
     workspace: WorkspaceBox = field(default_factory=WorkspaceBox)
-    reenable_hold_ms: float = 500.0
+    unlock_min_delay_s: float = 5.0
     reenable_force_margin_N: float = 1.0
     orientation_hold_gain_per_s: float = 2.0
     ik: IkConfig = field(default_factory=IkConfig)
@@ -124,10 +124,33 @@ class RobotServerConfig:
         if self.force_limit_source not in FORCE_LIMIT_SOURCES:
             raise ValueError(f"force_limit_source: {self.force_limit_source!r} is not one of "
                              f"{', '.join(FORCE_LIMIT_SOURCES)}")
-        _nonneg("reenable_hold_ms", self.reenable_hold_ms)
+        _nonneg("unlock_min_delay_s", self.unlock_min_delay_s)
         _nonneg("reenable_force_margin_N", self.reenable_force_margin_N)
         _nonneg("orientation_hold_gain_per_s", self.orientation_hold_gain_per_s)
 
     @property
     def period_ns(self) -> int:
         return round(self.period_ms * 1e6)
+
+
+@dataclass(frozen=True)
+class OperatorConfig:
+    """A scripted person at the pendant (scenario ``operator:``).
+
+    unlock_after_s: request an unlock this long after each protective stop (s,
+        simulated time; one request per stop, refused like any other if it comes
+        before the profile's ``unlock_min_delay_s``); None: no operator, a
+        stopped run stays stopped.
+    """
+
+    unlock_after_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.unlock_after_s is not None:
+            _positive("unlock_after_s", self.unlock_after_s)
+            if self.unlock_after_s > 3600.0:
+                raise ValueError(f"unlock_after_s: {self.unlock_after_s} must be <= 3600 s")
+
+    @property
+    def unlock_after_ns(self) -> int | None:
+        return None if self.unlock_after_s is None else round(self.unlock_after_s * 1e9)

@@ -5,7 +5,9 @@ Inputs: ``VelocityCommand`` (through the command link: latency), ``GroundTruth``
 ``WrenchSample`` (only its ``seq``: which sample still awaits the controller's
 answer, for lockstep). Outputs at each control tick ``k * period_ns``:
 ``JointTargets`` to the plant (no link: it is inside the robot) and a
-``RobotState`` through the state link. See ``docs/robot_server.md``.
+``RobotState`` through the state link. A protective stop is released only by
+:meth:`RobotServerCore.unlock` (the host's ``robot/unlock`` query, or the
+scenario's operator). See ``docs/robot_server.md``.
 """
 
 from __future__ import annotations
@@ -22,12 +24,13 @@ from protocol import (
     OutOfRange,
     RobotState,
     Topic,
+    UnlockReply,
     VelocityCommand,
     WrenchSample,
 )
 from services.core import Outbound, ServiceCore
 from services.links import Link
-from services.robot_server.config import RobotServerConfig
+from services.robot_server.config import OperatorConfig, RobotServerConfig
 from services.robot_server.kinematics import DampedInverse, Kinematics, scale_to_joint_limits
 from services.robot_server.server import (
     VelocityShaper,
@@ -112,7 +115,8 @@ class RobotServerCore(ServiceCore):
     plant's) kinematics; its joint order is that of GroundTruth.q_rad.
     physics_step_ns: the plant's step; the period must be a whole multiple
     and every link delays by at least one step. rng: the only randomness (the
-    links' delay and loss draws).
+    links' delay and loss draws). operator: a scripted unlock after each
+    protective stop (None: nobody unlocks the robot but a ``robot/unlock`` request).
     """
 
     name = "robot_server"
@@ -121,7 +125,8 @@ class RobotServerCore(ServiceCore):
     passive_inputs = (Topic.TRUTH, Topic.WRENCH)
 
     def __init__(self, config: RobotServerConfig, kinematics: Kinematics,
-                 physics_step_ns: int, rng: np.random.Generator) -> None:
+                 physics_step_ns: int, rng: np.random.Generator,
+                 operator: OperatorConfig | None = None) -> None:
         super().__init__()
         if not _is_int(physics_step_ns) or physics_step_ns <= 0:
             raise ValueError("physics_step_ns: must be an int > 0")
@@ -138,7 +143,8 @@ class RobotServerCore(ServiceCore):
         self.state_link: Link[RobotState] = Link(config.state_link, state_rng, physics_step_ns)
         self._dt_s = self.period_ns / _NS_PER_S
         self._max_watchdog_ns = round(config.max_watchdog_ms * 1e6)
-        self._reenable_hold_ns = round(config.reenable_hold_ms * 1e6)
+        self._unlock_min_delay_ns = round(config.unlock_min_delay_s * 1e9)
+        self._operator_after_ns = None if operator is None else operator.unlock_after_ns
         self._lo = np.array(config.workspace.min_m, dtype=float)
         self._hi = np.array(config.workspace.max_m, dtype=float)
         self._lo_list: list[float] = self._lo.tolist()
@@ -160,12 +166,21 @@ class RobotServerCore(ServiceCore):
         #: Largest force above the trip threshold since the last tick (0: none).
         self._max_force_N = 0.0
         self._latest_force_N = 0.0
-        #: Force above which a protective stop trips: the limit, or after a
-        #: re-enable in over-limit contact the force at that moment (may back
-        #: off, may not push harder) until the force falls below the limit.
+        #: Force above which a protective stop trips: the limit, or after an
+        #: unlock in over-limit contact the force held at rest plus a margin (may
+        #: back off, may not push harder) until the force falls below the limit.
         self._force_trip_N = config.force_limit_N
-        #: Largest watched force since the zero-twist re-enable hold began.
-        self._hold_peak_N = 0.0
+        #: The protective stop's tick (None: not in protective stop).
+        self._stopped_ns: int | None = None
+        #: When the scenario's operator asks for an unlock (None: not due).
+        self._operator_due_ns: int | None = None
+        #: Stopped and at rest: the watched force is tracked in _rest_peak_N.
+        self._rest_watch = False
+        #: Largest watched force while stopped at rest (the unlock's threshold).
+        self._rest_peak_N = 0.0
+        #: Unlock requests answered (the UnlockReply seq), accepted, refused.
+        self.unlock_requests = 0
+        self.unlocks_accepted = 0
         #: The limit watches the true contact force (else the F/T samples).
         self._watch_contact = config.force_limit_source == "contact"
         #: Per axis, the side of the workspace box a truth since the last tick was
@@ -173,7 +188,6 @@ class RobotServerCore(ServiceCore):
         self._outside_sign: list[float] | None = None
         #: The orientation hold's reference quaternion (xyzw floats).
         self._q_ref: list[float] | None = None
-        self._zero_since_ns: int | None = None
         self._latest_sample_seq = -1
         self._latest_answered = -1
         #: Why commands were rejected (``rejected`` counts them per topic).
@@ -211,6 +225,9 @@ class RobotServerCore(ServiceCore):
         due = self.state_link.next_due_ns()
         if due is not None and due < t:
             t = due
+        due = self._operator_due_ns
+        if due is not None and due < t:
+            t = due
         return t
 
     def on_message(self, topic: Topic, message: Message, now_ns: int) -> list[Outbound]:
@@ -235,6 +252,11 @@ class RobotServerCore(ServiceCore):
 
     def on_timer(self, now_ns: int) -> list[Outbound]:
         out: list[Outbound] = []
+        if self._operator_due_ns is not None and now_ns >= self._operator_due_ns:
+            # The operator's unlock comes first at its instant: a command the link
+            # delivers at the same instant is the first one after the unlock.
+            self._operator_due_ns = None
+            out += self.unlock(now_ns, "operator")[1]
         for msg in self.command_link.pop_due(now_ns):
             out += self._apply_command(msg, now_ns)
         if now_ns >= self._next_tick_ns:
@@ -308,12 +330,9 @@ class RobotServerCore(ServiceCore):
         self._deadline_ns = now_ns + watchdog_ns
         out: list[Outbound] = []
         if self.mode == "protective_stop":
+            # Nothing a controller sends releases a protective stop, zero twists
+            # included: only unlock() does (issue 24).
             self.ignored_while_stopped += 1
-            if np.any(twist):
-                self._zero_since_ns = None
-            elif self._zero_since_ns is None and self.shaper.at_rest:
-                self._zero_since_ns = now_ns
-                self._hold_peak_N = self._latest_force_N
             return out
         if self.mode == "watchdog_stop":
             self.mode = "running"
@@ -368,17 +387,75 @@ class RobotServerCore(ServiceCore):
         if force > self._force_trip_N:
             # Kept until the tick, so a spike between ticks still trips.
             self._max_force_N = max(self._max_force_N, force)
-        if self._zero_since_ns is not None and force > self._hold_peak_N:
-            # The largest force while the re-enable gesture is held: at rest in a
-            # contact the reading still jitters (per physics step, or sensor noise),
-            # and re-enabling at one reading would trip again on the next.
-            self._hold_peak_N = force
+        if self._rest_watch and force > self._rest_peak_N:
+            # The largest force while stopped at rest: in a contact the reading still
+            # jitters (per physics step, or sensor noise), and an unlock with one
+            # reading as threshold would trip again on the next.
+            self._rest_peak_N = force
+
+    # -- unlock ------------------------------------------------------------------------
+    def unlock_decision(self, now_ns: int) -> tuple[bool, str]:
+        """Whether an unlock request at ``now_ns`` is accepted, and why (no side effect).
+
+        Refused when not in protective stop, within ``unlock_min_delay_s`` of the
+        stop (UR's dashboard server: 5 s), or while the robot still brakes.
+        """
+        if self.mode != "protective_stop" or self._stopped_ns is None:
+            return False, f"not in protective stop (mode {self.mode})"
+        since_ns = now_ns - self._stopped_ns
+        if since_ns < self._unlock_min_delay_ns:
+            # Rounded down, so a refusal never reads as "5.0 s ..., the minimum is 5.0 s".
+            return False, (f"refused: {math.floor(since_ns / 1e8) / 10:.1f} s since the stop, "
+                           f"the minimum is {self.config.unlock_min_delay_s:.1f} s")
+        if not self.shaper.at_rest:
+            return False, "refused: the robot is still braking"
+        return True, f"unlocked {since_ns / 1e9:.3f} s after the stop"
+
+    def unlock(self, now_ns: int, by: str = "request") -> tuple[UnlockReply, list[Outbound]]:
+        """An unlock request at ``now_ns`` (``by``: who asked, for the event): the
+        reply, and the ``unlocked`` / ``unlock_refused`` event to publish.
+
+        Accepted, the robot runs again from rest (zero target twist), with
+        ``default_watchdog_ms`` of grace for its first command; in a contact above
+        the limit, the trip threshold is the largest force held at rest plus
+        ``reenable_force_margin_N`` until the force falls below the limit.
+        """
+        accepted, reason = self.unlock_decision(now_ns)
+        values: dict[str, float] = {}
+        if self._stopped_ns is not None:
+            values["since_stop_s"] = (now_ns - self._stopped_ns) / _NS_PER_S
+        reply = UnlockReply(seq=self.unlock_requests, stamp_ns=now_ns, source=self.name,
+                            accepted=accepted, reason=reason)
+        self.unlock_requests += 1
+        if not accepted:
+            return reply, [self.event(now_ns, "unlock_refused", "warning",
+                                      f"{by}: {reason}", **values)]
+        self.unlocks_accepted += 1
+        limit = self.config.force_limit_N
+        held = max(self._latest_force_N, self._rest_peak_N)
+        self._force_trip_N = limit if held <= limit \
+            else held + self.config.reenable_force_margin_N
+        self._max_force_N = 0.0  # readings before the unlock do not trip it again
+        self.mode = "running"
+        self.target_twist = _ZERO6
+        self._q_ref = None
+        self._stopped_ns = None
+        self._operator_due_ns = None
+        self._rest_watch = False
+        self._deadline_ns = max(self._deadline_ns,
+                                now_ns + round(self.config.default_watchdog_ms * 1e6))
+        return reply, [self.event(now_ns, "unlocked", "info", f"{by}: {reason}",
+                                  trip_threshold_N=self._force_trip_N, **values)]
 
     # -- the control tick ------------------------------------------------------------
     def _protect(self, now_ns: int, why: str, detail: str, **values: float) -> list[Outbound]:
         self.mode = "protective_stop"
         self.target_twist = _ZERO6
-        self._zero_since_ns = None
+        self._stopped_ns = now_ns
+        self._rest_watch = False
+        self._rest_peak_N = 0.0
+        if self._operator_after_ns is not None:
+            self._operator_due_ns = now_ns + self._operator_after_ns
         return [self.event(now_ns, "protective_stop", "error", f"{why}: {detail}", **values)]
 
     def _safety(self, now_ns: int) -> list[Outbound]:
@@ -391,7 +468,7 @@ class RobotServerCore(ServiceCore):
                                      f"{self._force_trip_N:.3f} N", force_N=max_force)
             elif outside is not None and any(outside):
                 # Outside the box only trips while the robot drives (or is about to
-                # drive) further out, so a re-enabled robot can move back in.
+                # drive) further out, so an unlocked robot can move back in.
                 tw, lag = self.target_twist, self.shaper.lag_floats
                 if any(outside[i] * tw[i] > 0.0 for i in range(3)) \
                         or any(outside[i] * lag[i] > 0.0 for i in range(3)):
@@ -406,21 +483,9 @@ class RobotServerCore(ServiceCore):
             out.append(self.event(now_ns, "watchdog_stop", "warning",
                                   "no valid command within the watchdog time",
                                   last_command_seq=self.last_command_seq))
-        if self.mode == "protective_stop":
-            if now_ns >= self._deadline_ns:
-                self._zero_since_ns = None  # the zero-twist stream was interrupted
-            if (self._zero_since_ns is not None
-                    and now_ns - self._zero_since_ns >= self._reenable_hold_ns
-                    and self.shaper.at_rest):
-                self.mode = "running"
-                held = max(self._latest_force_N, self._hold_peak_N)
-                self._force_trip_N = self.config.force_limit_N if \
-                    held <= self.config.force_limit_N \
-                    else held + self.config.reenable_force_margin_N
-                self._zero_since_ns = None
-                self._q_ref = None
-                out.append(self.event(now_ns, "reenabled", "info",
-                                      "zero twist held while at rest: protective stop cleared"))
+        if self.mode == "protective_stop" and not self._rest_watch and self.shaper.at_rest:
+            self._rest_watch = True
+            self._rest_peak_N = self._latest_force_N
         return out
 
     def _tick(self, now_ns: int) -> list[Outbound]:

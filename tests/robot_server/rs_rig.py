@@ -13,9 +13,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from protocol import Event, GroundTruth, JointTargets, Message, RobotState, Topic, VelocityCommand
+from protocol import (
+    Event,
+    GroundTruth,
+    JointTargets,
+    Message,
+    RobotState,
+    Topic,
+    UnlockReply,
+    VelocityCommand,
+)
 from services.core import Outbound
 from services.robot_server import Kinematics, RobotServerConfig, RobotServerCore
+from services.robot_server.config import OperatorConfig
 
 __all__ = ["Rig", "command", "truth_for"]
 
@@ -48,6 +58,7 @@ class Rig:
     q0: np.ndarray
     seed: int = 7
     force_fn: Callable[[np.ndarray], np.ndarray] | None = None
+    operator: OperatorConfig | None = None
     core: RobotServerCore = field(init=False)
     q: np.ndarray = field(init=False)
     qdot: np.ndarray = field(init=False)
@@ -56,10 +67,13 @@ class Rig:
     outputs: list[tuple[int, Outbound]] = field(default_factory=list)
     #: (time, tool position) after each physics step.
     positions: list[tuple[int, np.ndarray]] = field(default_factory=list)
+    #: Scheduled unlock requests (time), and the replies (time, reply).
+    unlock_times: list[int] = field(default_factory=list)
+    replies: list[tuple[int, UnlockReply]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         rng = np.random.default_rng(self.seed)
-        self.core = RobotServerCore(self.config, self.kin, STEP_NS, rng)
+        self.core = RobotServerCore(self.config, self.kin, STEP_NS, rng, operator=self.operator)
         self.q = np.array(self.q0, dtype=float)
         self.qdot = np.zeros_like(self.q)
         self._truth_seq = 0
@@ -70,6 +84,12 @@ class Rig:
         """Schedule an input delivery at ``t_ns`` (delivered before timers at that time)."""
         self.inputs.append((t_ns, topic, message))
         self.inputs.sort(key=lambda x: x[0])
+
+    def unlock_at(self, t_ns: int) -> None:
+        """Schedule an unlock request at ``t_ns`` (handled before the deliveries at that
+        time, as the lockstep host applies one at its next instant)."""
+        self.unlock_times.append(t_ns)
+        self.unlock_times.sort()
 
     def _deliver_truth(self) -> None:
         pos, _ = self.kin.fk(self.q)
@@ -82,6 +102,11 @@ class Rig:
     def run_until(self, t_end_ns: int) -> None:
         for _ in range(10_000_000):
             t = self.t_ns
+            while self.unlock_times and self.unlock_times[0] <= t:
+                self.unlock_times.pop(0)
+                reply, outs = self.core.unlock(t)
+                self.replies.append((t, reply))
+                self.outputs += [(t, o) for o in outs]
             while self.inputs and self.inputs[0][0] <= t:
                 _, topic, msg = self.inputs.pop(0)
                 self.outputs += [(t, o) for o in self.core.on_message(topic, msg, t)]
@@ -97,6 +122,8 @@ class Rig:
                 nxt.append(w)
             if self.inputs:
                 nxt.append(self.inputs[0][0])
+            if self.unlock_times:
+                nxt.append(self.unlock_times[0])
             t_next = min(nxt)
             if t_next > t_end_ns:
                 return

@@ -160,9 +160,9 @@ def _spring(z_surface: float, k: float):  # type: ignore[no-untyped-def]
     return force
 
 
-def test_protective_stop_on_force_stays_until_reenabled() -> None:
+def test_protective_stop_on_force_stays_until_unlocked() -> None:
     k, limit = 2e4, 50.0
-    cfg = _cfg(force_limit_N=limit, stop_decel_m_s2=5.0, reenable_hold_ms=200.0)
+    cfg = _cfg(force_limit_N=limit, stop_decel_m_s2=5.0, unlock_min_delay_s=0.2)
     rig = _rig(cfg, force_fn=_spring(0.298, k))
     seq = _hold(rig, (0, 0, -0.02, 0, 0, 0), 0, 600 * MS)
     rig.run_until(600 * MS)
@@ -174,26 +174,27 @@ def test_protective_stop_on_force_stays_until_reenabled() -> None:
     vz = sorted(_vx_items(rig, 2))
     assert all(v == 0.0 for t, v in vz if t > stops[0][0] + 50 * MS)
     assert {s.mode for s in rig.states() if s.measured_ns > stops[0][0]} == {"protective_stop"}
-    # Re-enable: zero twist held 200 ms at rest; the robot may then retreat.
-    seq = _hold(rig, (0, 0, 0, 0, 0, 0), 600 * MS, 900 * MS, seq0=seq)
-    _hold(rig, (0, 0, 0.02, 0, 0, 0), 900 * MS, 1100 * MS, seq0=seq)
+    # An unlock; the robot may then retreat.
+    rig.unlock_at(800 * MS)
+    _hold(rig, (0, 0, 0.02, 0, 0, 0), 600 * MS, 1100 * MS, seq0=seq)
     rig.run_until(1100 * MS)
-    (t_re, _), = rig.events("reenabled")
-    assert 800 * MS <= t_re < 800 * MS + 2 * PERIOD
+    (t_re, _), = rig.events("unlocked")
+    assert t_re == 800 * MS
     assert len(rig.events("protective_stop")) == 1
     assert rig.positions[-1][1][2] > 0.298  # backed off out of contact
     assert rig.core.mode == "running"
 
 
-def test_reenable_in_contact_allows_backing_off_but_not_pushing_harder() -> None:
+def test_unlock_in_contact_allows_backing_off_but_not_pushing_harder() -> None:
     k, limit = 2e4, 50.0
-    rig = _rig(_cfg(force_limit_N=limit, reenable_hold_ms=100.0), force_fn=_spring(0.298, k))
+    rig = _rig(_cfg(force_limit_N=limit, unlock_min_delay_s=0.1), force_fn=_spring(0.298, k))
     seq = _hold(rig, (0, 0, -0.02, 0, 0, 0), 0, 300 * MS)
     seq = _hold(rig, (0, 0, 0, 0, 0, 0), 300 * MS, 500 * MS, seq0=seq)
+    rig.unlock_at(450 * MS)
     _hold(rig, (0, 0, -0.01, 0, 0, 0), 500 * MS, 600 * MS, seq0=seq)
     rig.run_until(600 * MS)
-    kinds = [k for _, k in rig.events() if k in ("protective_stop", "reenabled")]
-    assert kinds == ["protective_stop", "reenabled", "protective_stop"]
+    kinds = [k for _, k in rig.events() if k in ("protective_stop", "unlocked")]
+    assert kinds == ["protective_stop", "unlocked", "protective_stop"]
 
 
 def _vx_items(rig: Rig, axis: int) -> list[tuple[int, float]]:
@@ -202,7 +203,7 @@ def _vx_items(rig: Rig, axis: int) -> list[tuple[int, float]]:
 
 def test_protective_stop_on_leaving_the_workspace_and_moving_back_in() -> None:
     box = WorkspaceBox(min_m=(-1.0, -1.0, 0.0), max_m=(0.45, 1.0, 1.0))
-    rig = _rig(_cfg(workspace=box, reenable_hold_ms=100.0, stop_decel_m_s2=10.0))
+    rig = _rig(_cfg(workspace=box, unlock_min_delay_s=0.1, stop_decel_m_s2=10.0))
     seq = _hold(rig, (0.1, 0, 0, 0, 0, 0), 0, 800 * MS)
     rig.run_until(800 * MS)
     (t_stop, _), = rig.events("protective_stop")
@@ -210,10 +211,10 @@ def test_protective_stop_on_leaving_the_workspace_and_moving_back_in() -> None:
     assert outside[0] <= t_stop < outside[0] + PERIOD
     x_stop = rig.positions[-1][1][0]
     assert 0.45 < x_stop < 0.46
-    seq = _hold(rig, (0, 0, 0, 0, 0, 0), 800 * MS, 1000 * MS, seq0=seq)
-    _hold(rig, (-0.05, 0, 0, 0, 0, 0), 1000 * MS, 1400 * MS, seq0=seq)
+    rig.unlock_at(900 * MS)
+    _hold(rig, (-0.05, 0, 0, 0, 0, 0), 800 * MS, 1400 * MS, seq0=seq)
     rig.run_until(1400 * MS)
-    assert [k for _, k in rig.events() if k != "rejected_message"][-1] == "reenabled"
+    assert [k for _, k in rig.events() if k != "rejected_message"][-1] == "unlocked"
     assert rig.positions[-1][1][0] < 0.45
 
 

@@ -163,25 +163,26 @@ def test_force_limit_source_is_validated() -> None:
         RobotServerConfig(reenable_force_margin_N=-1.0)
 
 
-def test_reenable_in_a_jittering_contact_does_not_trip_again_at_rest() -> None:
+def test_unlock_in_a_jittering_contact_does_not_trip_again_at_rest() -> None:
     """At rest in an over-limit contact the force reading jitters (PyBullet's per-step
-    contact, sensor noise): the re-enable threshold is the peak seen during the hold,
-    so the re-enabled robot at rest does not trip on the next reading; pushing on does."""
+    contact, sensor noise): the unlock threshold is the peak held at rest, so the
+    unlocked robot at rest does not trip on the next reading; pushing on does."""
     rng = np.random.default_rng(5)
     spring = _spring(Q0[2] - 0.01, 2e4)
 
     def jittery(p: np.ndarray) -> np.ndarray:
         return spring(p) + np.array([0.0, 0.0, rng.uniform(-0.1, 0.1)])
 
-    rig = Rig(_cfg(T_R_s=0.0, reenable_hold_ms=200.0), CartesianPointKinematics(), Q0,
+    rig = Rig(_cfg(T_R_s=0.0, unlock_min_delay_s=0.3), CartesianPointKinematics(), Q0,
               force_fn=jittery)
     seq = _stream(rig, (0, 0, -0.05, 0, 0, 0), 0, 400 * MS, 8 * MS)
     seq = _stream(rig, (0, 0, 0, 0, 0, 0), 400 * MS, 1000 * MS, 8 * MS, seq0=seq)
+    rig.unlock_at(800 * MS)
     rig.run_until(1000 * MS)
-    kinds = [k for _, k in rig.events() if k in ("protective_stop", "reenabled")]
-    assert kinds == ["protective_stop", "reenabled"]
+    kinds = [k for _, k in rig.events() if k in ("protective_stop", "unlocked")]
+    assert kinds == ["protective_stop", "unlocked"]
     assert rig.core.mode == "running"
     _stream(rig, (0, 0, -0.01, 0, 0, 0), 1000 * MS, 1200 * MS, 8 * MS, seq0=seq)
     rig.run_until(1200 * MS)
-    kinds = [k for _, k in rig.events() if k in ("protective_stop", "reenabled")]
-    assert kinds == ["protective_stop", "reenabled", "protective_stop"]
+    kinds = [k for _, k in rig.events() if k in ("protective_stop", "unlocked")]
+    assert kinds == ["protective_stop", "unlocked", "protective_stop"]
