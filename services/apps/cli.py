@@ -188,6 +188,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/bench")
 
     p = sub.add_parser(
+        "unlock",
+        help="release a rig's protective stop, as an operator would",
+        description="Ask the rig's robot server to unlock its protective stop (the Zenoh "
+        "query forcehil/<rig>/robot/unlock). Prints the reply; exits 0 accepted, 1 refused "
+        "(e.g. within the profile's unlock_min_delay_s of the stop), 2 no answer.",
+    )
+    p.add_argument("--rig", default="default", help="rig name (key prefix forcehil/<rig>/)")
+    p.add_argument("--timeout", type=float, default=5.0, metavar="S",
+                   help="longest wait for the answer (s)")
+    add_zenoh_args(p)
+
+    p = sub.add_parser(
         "service",
         help="run one service process (used by the launcher)",
         description="Run one service core in this process over Zenoh.",
@@ -265,6 +277,10 @@ def _command(name: str) -> Callable[[argparse.Namespace], int]:
         from services.apps.suite import check_controller_command
 
         return check_controller_command
+    if name == "unlock":
+        from services.apps.unlock_cmd import unlock_command
+
+        return unlock_command
     if name == "bench":
         from services.apps.bench import bench_command
 

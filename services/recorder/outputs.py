@@ -198,8 +198,11 @@ def write_outputs(
     t, f = pressing_force(rec, normal_sensor=normal_sensor,
                           time_field=metric_kw.get("time_field", "sample_ns"),
                           t0_ns=int(metrics["t0_ns"]))
+    stops = [(st["t_s"], st["until_s"], st["kind"])
+             for st in (metrics.get("safety") or {}).get("stops", [])]
     ppath = plot_force(t, f, F_d, out / "force.png",
-                       title or str(metrics.get("scenario") or "force"), steady_from_s)
+                       title or str(metrics.get("scenario") or "force"), steady_from_s,
+                       stops=stops)
     return RunOutputs(Path(recording_path), mpath, ppath, metrics)
 
 

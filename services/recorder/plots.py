@@ -58,6 +58,26 @@ def _draw_force(ax: Axes, t: np.ndarray, f: np.ndarray, F_d: float, steady_from_
     return stats
 
 
+#: How each stop kind is marked on a force plot: colour, legend label.
+_STOP_STYLE = {"protective_stop": ("tab:red", "protective stop"),
+               "watchdog_stop": ("tab:orange", "watchdog stop")}
+
+
+def _draw_stops(ax: Axes, stops: Sequence[tuple[float, float | None, str]], end_s: float
+                ) -> None:
+    """Each stop as a line at its instant and a band to where the robot runs again (the
+    run's end if it never does); one legend entry per kind."""
+    labelled: set[str] = set()
+    for t_s, until_s, kind in stops:
+        color, label = _STOP_STYLE.get(kind, ("tab:gray", kind))
+        first = kind not in labelled
+        labelled.add(kind)
+        ax.axvline(t_s, color=color, linewidth=1.0, label=label if first else None)
+        until = end_s if until_s is None else until_s
+        if until > t_s:
+            ax.axvspan(t_s, until, color=color, alpha=0.12, zorder=0)
+
+
 def _save(fig: Figure, path: str | os.PathLike[str]) -> Path:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
@@ -74,14 +94,20 @@ def plot_force(
     path: str | os.PathLike[str],
     title: str,
     steady_from_s: float,
+    stops: Sequence[tuple[float, float | None, str]] = (),
 ) -> Path:
-    """Force vs time with ``F_d`` dashed, the steady window shaded and eq. 34 annotated."""
+    """Force vs time with ``F_d`` dashed, the steady window shaded and eq. 34 annotated;
+    ``stops``: ``(t_s, until_s or None, kind)`` of each robot stop, marked."""
     t = np.asarray(times_s, dtype=float)
     f = np.asarray(force_N, dtype=float)
     if t.shape != f.shape:
         raise ValueError(f"times and forces differ in shape: {t.shape} vs {f.shape}")
     fig = Figure(figsize=FORCE_FIGSIZE, dpi=DPI, layout="constrained")
-    _draw_force(fig.add_subplot(1, 1, 1), t, f, F_d, steady_from_s, title)
+    ax = fig.add_subplot(1, 1, 1)
+    if stops:
+        # Before the curve's legend is built, so the stops are in it.
+        _draw_stops(ax, stops, float(t[-1]) if len(t) else 0.0)
+    _draw_force(ax, t, f, F_d, steady_from_s, title)
     return _save(fig, path)
 
 

@@ -1,10 +1,12 @@
-"""Safety figures of a run: time above the force limit and 2·F_d, and each stop's
-speed, travel and the peak force until the robot runs again (docs/metrics.md).
+"""Safety figures of a run: time above the force limit and 2·F_d, each stop's
+speed, travel and the peak force until the robot runs again, the time spent
+stopped and the unlock requests (docs/metrics.md).
 """
 
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -19,8 +21,12 @@ __all__ = ["STOP_KINDS", "force_limit_from_metadata", "safety_report"]
 _NS = 1e-9
 #: Event kinds reported as stops (the robot stopped or the run failed).
 STOP_KINDS: tuple[str, ...] = ("watchdog_stop", "protective_stop", "run_failed")
-#: Robot events that end a stop (the robot runs again).
-_RESUME_KINDS = ("reenabled", "running")
+#: Robot events that end a stop (the robot runs again): an accepted unlock ends a
+#: protective stop, a valid command a watchdog stop (``reenabled``: the zero-twist
+#: gesture of recordings made before issue 24).
+_RESUME_KINDS = ("unlocked", "running", "reenabled")
+#: Robot events that answer an unlock request.
+_UNLOCK_KINDS = ("unlocked", "unlock_refused")
 #: At most this many stops are listed (a flapping watchdog can emit many).
 MAX_LISTED_EVENTS = 100
 
@@ -39,9 +45,10 @@ def safety_report(
     Forces per physics step from GroundTruth (:func:`truth_steps`), or, when no
     truth was recorded, per F/T sample (``force_source`` says which). Each
     robot stop (``protective_stop``/``watchdog_stop`` event) runs until the
-    robot's next ``reenabled``/``running``/stop event, or the end: its travel is
+    robot's next ``unlocked``/``running``/stop event, or the end: its travel is
     the largest distance of the tool from where it was at the stop's tick, its
-    peak the largest force magnitude in that time.
+    peak the largest force magnitude in that time. The time stopped sums those
+    windows (to the last recorded instant for a stop that lasts to the end).
     """
     ts, fmag, fp = truth_steps(items, normal_sensor=normal_sensor, t0_ns=t0_ns)
     source = "truth"
@@ -88,6 +95,8 @@ def safety_report(
             row["peak_force_N"], row["peak_time_s"] = float(fmag[k]), float(ts[k])
         stops.append(row)
     return {
+        **_stopped_time(stops, _end_s(ts, tt, robot_events, t0_ns)),
+        "unlock": _unlocks(robot_events, t0_ns),
         "force_source": source,
         "force_limit_N": force_limit_N,
         "time_above_force_limit_s": (None if force_limit_N is None
@@ -95,6 +104,43 @@ def safety_report(
         "time_above_2F_d_s": time_above(ts, fp, 2.0 * F_d),
         "peak_force_magnitude_N": float(np.max(fmag)) if len(fmag) else None,
         "stops": stops[:MAX_LISTED_EVENTS],
+    }
+
+
+def _end_s(ts: np.ndarray, tt: np.ndarray, events: Sequence[Event], t0_ns: int) -> float:
+    """The last recorded instant of the run (s): force steps, truths, robot events."""
+    ends = [float(a[-1]) for a in (ts, tt) if len(a)]
+    ends += [(events[-1].stamp_ns - t0_ns) * _NS] if events else []
+    return max(ends, default=0.0)
+
+
+def _stopped_time(stops: Sequence[Mapping[str, Any]], end_s: float) -> dict[str, Any]:
+    """Time spent stopped, per kind and in all, and whether the run ended stopped."""
+    by_kind = {"protective_stop": 0.0, "watchdog_stop": 0.0}
+    for row in stops:
+        until = row["until_s"] if row["until_s"] is not None else max(end_s, row["t_s"])
+        by_kind[row["kind"]] += until - row["t_s"]
+    return {
+        "time_stopped_s": by_kind["protective_stop"] + by_kind["watchdog_stop"],
+        "time_in_protective_stop_s": by_kind["protective_stop"],
+        "stopped_at_end": bool(stops) and stops[-1]["until_s"] is None,
+    }
+
+
+def _unlocks(events: Sequence[Event], t0_ns: int) -> dict[str, Any]:
+    """Unlock requests the robot answered (``unlocked`` / ``unlock_refused`` events)."""
+    answers = [ev for ev in events if ev.kind in _UNLOCK_KINDS]
+    refused = Counter(ev.detail.partition(": ")[2] for ev in answers
+                      if ev.kind == "unlock_refused")
+    return {
+        "accepted": sum(ev.kind == "unlocked" for ev in answers),
+        "refused": sum(refused.values()),
+        "refused_reasons": dict(refused),
+        "requests": [{"t_s": (ev.stamp_ns - t0_ns) * _NS, "accepted": ev.kind == "unlocked",
+                      "by": ev.detail.partition(": ")[0],
+                      "reason": ev.detail.partition(": ")[2],
+                      "since_stop_s": ev.values.get("since_stop_s")}
+                     for ev in answers[:MAX_LISTED_EVENTS]],
     }
 
 

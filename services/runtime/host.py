@@ -6,7 +6,9 @@ and is counted, never to the core's state), publishes what the core returns,
 holds a liveliness token, publishes ``ServiceStats`` on ``stats/<service>``,
 stops on a stop request (signal) or a ``ClockTick(stop=True)``, and on an
 unexpected exception publishes ``Event(kind="service_error")`` and returns
-non-zero.
+non-zero. The host of a core with ``unlock`` (the robot server) answers the
+``robot/unlock`` query: the runtime's loop calls :meth:`ServiceHost.answer_queries`
+at its next instant (lockstep) or at once (realtime).
 
 The two runtimes subclass :class:`ServiceHost`:
 :class:`~services.runtime.lockstep_host.LockstepHost` (simulated time, rounds
@@ -28,6 +30,7 @@ from typing import Any, Literal
 import zenoh
 
 from protocol import (
+    ROBOT_UNLOCK,
     TOPIC_TYPES,
     ClockTick,
     DecodeError,
@@ -39,6 +42,7 @@ from protocol import (
     decode,
     encode,
     key,
+    rig_key,
     validate_rig,
 )
 from services.core import SERVICE_ORDER, Outbound, ServiceCore
@@ -139,6 +143,9 @@ class ServiceHost(ABC):
         #: topics put express even when data is batched: a batched put waits in the
         #: batch until something flushes it, an express one takes the batch out with it
         self.express_topics: set[Topic] = {Topic.CLOCK_DONE, Topic.CLOCK_TICK}
+        #: unlock queries not answered yet: (CLOCK_MONOTONIC arrival ns, zenoh.Query),
+        #: guarded by the inbox lock
+        self._queries: list[tuple[int, Any]] = []
 
     # -- publishing ---------------------------------------------------------------------
     def _pub(self, topic: Topic, suffix: str = "") -> Any:
@@ -257,6 +264,52 @@ class ServiceHost(ABC):
         if w is None or w():
             self.inbox.cond.notify_all()
 
+    # -- the unlock query -------------------------------------------------------------
+    def declare_queryables(self) -> list[Any]:
+        """The ``robot/unlock`` queryable when the core has ``unlock`` (else none);
+        undeclare them when the host ends."""
+        if not callable(getattr(self.core, "unlock", None)):
+            return []
+        return [self.session.declare_queryable(rig_key(self.opt.rig, ROBOT_UNLOCK),
+                                               self._on_unlock)]
+
+    def _on_unlock(self, query: Any) -> None:
+        arrival = time.monotonic_ns()
+        with self.inbox.cond:
+            self._queries.append((arrival, query))
+            self.inbox.cond.notify_all()
+
+    def has_queries(self) -> bool:
+        """(Inbox lock held, or a glance.) An unlock request waits for an answer."""
+        return bool(self._queries)
+
+    def answer_queries(self, at_ns: int | None = None) -> None:
+        """(The host's thread.) Apply the waiting unlock requests to the core and reply.
+
+        ``at_ns``: the rig instant they take effect (lockstep: the round's); None:
+        each at its arrival on the rig's time base (realtime), never before what the
+        host has handled. Events go out before the reply, so whoever got an accepted
+        reply finds the ``unlocked`` event already published.
+        """
+        if not self._queries:
+            return
+        with self.inbox.cond:
+            queries, self._queries = self._queries, []
+        unlock = self.core.unlock  # type: ignore[attr-defined]
+        t0 = self.opt.t0_ns or 0
+        for arrival, query in queries:
+            now = at_ns if at_ns is not None else max(arrival - t0, self._now)
+            self._now = max(self._now, now)
+            reply, outs = unlock(now, "request")
+            self.publish(outs)
+            try:
+                query.reply(query.key_expr, encode(reply))
+            except Exception as exc:  # the asker may be gone: the unlock stands
+                print(f"service host {self.name}: unlock reply failed: "
+                      f"{type(exc).__name__}: {exc}", file=sys.stderr)
+            finally:
+                query.drop()
+
     def request_stop(self) -> None:
         with self.inbox.cond:
             self.inbox.stop = True
@@ -277,6 +330,7 @@ class ServiceHost(ABC):
                 for t in self.core.inputs]
         subs.append(s.declare_subscriber(key(rig, Topic.CLOCK_TICK), self._on_tick))
         subs += self._extra_subscriptions()
+        subs += self.declare_queryables()
         try:
             # Subscribers are declared before the token, so whoever sees the token
             # already routes to them (declarations travel in order on a link).

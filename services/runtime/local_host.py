@@ -90,6 +90,8 @@ class LocalHost(InProcessParticipant):
             for t in self._subscribe:
                 sub = h.session.declare_subscriber(key(h.opt.rig, t), h._on_input(t))
                 stack.callback(sub.undeclare)
+            for qbl in h.declare_queryables():
+                stack.callback(qbl.undeclare)
             stack.enter_context(announce(h.session, h.opt.rig, h.name))
         except BaseException:
             stack.close()

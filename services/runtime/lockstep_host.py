@@ -374,6 +374,8 @@ class LockstepHost(ServiceHost):
             else:
                 now_items.append(d)
         self._now = T
+        # An unlock request applies at the round's instant, before its deliveries.
+        self.answer_queries(T)
         self._external(T)
         for d in now_items:
             self.publish(core.on_message(d[3], d[4], T))

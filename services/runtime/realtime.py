@@ -114,11 +114,13 @@ class RealtimeHost(ServiceHost):
         while True:
             w = core.next_wakeup_ns()
             with inbox.cond:
-                wait_until_due(inbox, lambda: bool(inbox.stream), w, until, now)
+                wait_until_due(inbox, lambda: bool(inbox.stream) or self.has_queries(), w,
+                               until, now)
                 if inbox.stop:
                     return
                 items, inbox.stream = inbox.stream, []
             self._handle_arrivals(items, t0)
+            self.answer_queries()  # an unlock request, at its arrival
             if until is not None and now() >= until:
                 self._handle_arrivals(self._arrived_before(t0 + until), t0)
                 return

@@ -209,11 +209,14 @@ class RealtimeGroup:
         while True:
             w = self._next_wakeup()
             with inbox.cond:
-                wait_until_due(inbox, lambda: bool(self.stream), w, until, now)
+                wait_until_due(inbox, lambda: bool(self.stream) or any(
+                    m.has_queries() for m in self.members), w, until, now)
                 if inbox.stop:
                     return
                 items, self.stream = self.stream, []
             self._handle_arrivals(items, t0, now)
+            for m in self.members:
+                m.answer_queries()  # an unlock request, at its arrival
             if until is not None and now() >= until:
                 # What arrived during the run is handled (and counted), however late.
                 with inbox.cond:
@@ -242,6 +245,7 @@ class RealtimeGroup:
                 for m in self.members for t in m.subscribe]
         # One tick subscriber: the start tick's t0 and the stop are the group's.
         subs.append(s.declare_subscriber(key(rig, Topic.CLOCK_TICK), self.members[0]._on_tick))
+        subs += [q for m in self.members for q in m.declare_queryables()]
         try:
             # Subscribers before tokens: whoever sees a token already reaches them.
             with contextlib.ExitStack() as stack:

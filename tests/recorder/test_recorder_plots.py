@@ -55,6 +55,28 @@ def test_force_png_survives_short_and_empty_series(tmp_path: Path) -> None:
         plot_force([0.0, 1.0], [0.0], 10.0, tmp_path / "bad.png", "bad", 40.0)
 
 
+def _light_red_pixels(path: Path) -> int:
+    """Pixels of a stop band: light red (tab:red at alpha 0.12 over white or grey)."""
+    rgb = (imread(path)[..., :3] * 255).astype(int)
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    return int(np.sum((r - g > 15) & (abs(g - b) < 12) & (r > 200)))
+
+
+def test_force_png_marks_the_stops(tmp_path: Path) -> None:
+    t, f = _series(2)
+    plain = plot_force(t, f, 10.0, tmp_path / "plain.png", "no stop", 40.0)
+    same = plot_force(t, f, 10.0, tmp_path / "same.png", "no stop", 40.0, stops=())
+    assert plain.read_bytes() == same.read_bytes()  # a run without a stop: the same figure
+    marked = plot_force(t, f, 10.0, tmp_path / "stops.png", "stops", 40.0,
+                        stops=[(11.3, None, "protective_stop")])
+    assert _png_size(marked) == (800, 450)
+    # The band from 11.3 s to the end (60 s) covers most of the axes.
+    assert _light_red_pixels(marked) > 50_000 > _light_red_pixels(plain)
+    both = plot_force(t, f, 10.0, tmp_path / "both.png", "stops", 40.0,
+                      stops=[(11.3, 17.3, "protective_stop"), (30.0, 30.5, "watchdog_stop")])
+    assert _light_red_pixels(plain) < _light_red_pixels(both) < _light_red_pixels(marked)
+
+
 def test_group_png(tmp_path: Path) -> None:
     cases = [(label, *_series(i)) for i, label in enumerate(("flat", "slope", "curved"))]
     p = plot_group(cases, tmp_path / "group2.png", F_d=10.0, steady_from_s=40.0,

@@ -60,7 +60,7 @@ def test_safety_report_per_stop_travel_and_peak() -> None:
         z = 0.3 - 0.001 * min(i, 104)
         f = 0.8 * min(i, 104) if i < 200 else 20.0
         msgs.append(_truth(i, t, f, z, vz=-1.0 if i < 104 else 0.0))
-    events = [_event(0, 100 * MS, "protective_stop"), _event(1, 300 * MS, "reenabled"),
+    events = [_event(0, 100 * MS, "protective_stop"), _event(1, 300 * MS, "unlocked"),
               _event(2, 400 * MS, "watchdog_stop"),
               _event(3, 150 * MS, "protective_stop", source="plant")]  # not the robot's
     r = safety_report(msgs, events, F_d=10.0, force_limit_N=50.0)
@@ -79,6 +79,43 @@ def test_safety_report_per_stop_travel_and_peak() -> None:
     assert first["peak_time_s"] == pytest.approx(0.104)
     assert (second["kind"], second["until_s"], second["travel_m"]) == ("watchdog_stop", None, 0.0)
     assert second["peak_force_N"] == pytest.approx(20.0)
+    # Stopped 200 ms (protective, to the unlock) + 100 ms (watchdog, to the end at 500 ms).
+    assert r["time_in_protective_stop_s"] == pytest.approx(0.2)
+    assert r["time_stopped_s"] == pytest.approx(0.3)
+    assert r["stopped_at_end"] is True
+
+
+def test_safety_report_counts_unlock_requests_with_their_reasons() -> None:
+    msgs = [_truth(i, i * 100 * MS, 10.0, 0.3) for i in range(101)]  # 0 .. 10 s
+
+    def answer(seq: int, t_s: float, kind: str, detail: str, since: float) -> Event:
+        return Event(seq=seq, stamp_ns=round(t_s * 1e9), source="robot_server", kind=kind,
+                     severity="info", detail=detail, values={"since_stop_s": since})
+
+    refused = "refused: 2.0 s since the stop, the minimum is 5.0 s"
+    events = [_event(0, 1000 * MS, "protective_stop"),
+              answer(1, 3.0, "unlock_refused", f"request: {refused}", 2.0),
+              answer(2, 7.0, "unlocked", "operator: unlocked 6.000 s after the stop", 6.0),
+              _event(3, 8000 * MS, "protective_stop")]
+    r = safety_report(msgs, events, F_d=10.0, force_limit_N=50.0)
+    u = r["unlock"]
+    assert (u["accepted"], u["refused"]) == (1, 1)
+    assert u["refused_reasons"] == {refused: 1}
+    assert u["requests"] == [
+        {"t_s": 3.0, "accepted": False, "by": "request", "reason": refused,
+         "since_stop_s": 2.0},
+        {"t_s": 7.0, "accepted": True, "by": "operator",
+         "reason": "unlocked 6.000 s after the stop", "since_stop_s": 6.0}]
+    first, second = r["stops"]
+    assert (first["until_s"], second["until_s"]) == (pytest.approx(7.0), None)
+    # 1 -> 7 s, then 8 s to the last truth at 10 s: stopped 8 s, and at the end.
+    assert r["time_in_protective_stop_s"] == pytest.approx(8.0)
+    assert r["time_stopped_s"] == pytest.approx(8.0)
+    assert r["stopped_at_end"] is True
+    calm = safety_report(msgs, [], F_d=10.0, force_limit_N=50.0)
+    assert (calm["time_stopped_s"], calm["stopped_at_end"]) == (0.0, False)
+    assert calm["unlock"] == {"accepted": 0, "refused": 0, "refused_reasons": {},
+                              "requests": []}
 
 
 def test_safety_report_without_truth_uses_the_sensor() -> None:
