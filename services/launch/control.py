@@ -129,13 +129,19 @@ def request_unlock(session: Any, rig: str, timeout_s: float = 5.0) -> UnlockRepl
         raise ValueError(f"timeout_s: {timeout_s} must be > 0")
     k = rig_key(rig, ROBOT_UNLOCK)
     errors: list[str] = []
-    for r in session.get(k, timeout=timeout_s):
-        try:
-            return decode(r.ok.payload.to_bytes(), UnlockReply)
-        except DecodeError as exc:
-            errors.append(str(exc))
-        except Exception as exc:  # an error reply (r.ok is None): say what it was
-            errors.append(f"{type(exc).__name__}: {exc}")
+    deadline = time.monotonic() + timeout_s
+    # Asked again while nothing answers: a session opened just now may not know the
+    # robot server's queryable yet, and a get that matches none returns at once.
+    # Only the first answer counts, so a robot that is asked twice decides once.
+    while not errors and (left := deadline - time.monotonic()) > 0:
+        for r in session.get(k, timeout=left):
+            try:
+                return decode(r.ok.payload.to_bytes(), UnlockReply)
+            except DecodeError as exc:
+                errors.append(str(exc))
+            except Exception as exc:  # an error reply (r.ok is None): say what it was
+                errors.append(f"{type(exc).__name__}: {exc}")
+        time.sleep(min(0.1, max(0.0, deadline - time.monotonic())))
     why = f" (invalid replies: {'; '.join(errors)})" if errors else ""
     raise UnlockUnanswered(f"no robot server answered the unlock request on {k} "
                            f"within {timeout_s:g} s{why}")

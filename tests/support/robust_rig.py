@@ -71,7 +71,7 @@ class Run:
 
     def __init__(self, out: Path, runtime: str, duration_s: float, *extra: str,
                  controller: str | None = None, cfg: str | None = None,
-                 router: bool = False) -> None:
+                 router: bool = False, flags: tuple[str, ...] = ()) -> None:
         self.out = out
         self.hub = free_tcp_endpoint()
         self.watch = Watch()
@@ -86,7 +86,7 @@ class Run:
         ]
         cmd = [sys.executable, "-m", "services.apps.cli", "run", "default", "--runtime", runtime,
                "--duration", str(duration_s), "--out", str(out), "--quiet",
-               "--connect", self.hub]
+               "--connect", self.hub, *flags]
         for s in (*BASE_SET, *extra):
             cmd += ["--set", s]
         if controller:
