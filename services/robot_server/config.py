@@ -79,9 +79,9 @@ class RobotServerConfig:
         this long after the protective stop (s); UR's dashboard server: 5 s.
     reenable_force_margin_N: after an unlock in a contact above the limit, the
         trip threshold is the largest force read while stopped at rest plus this
-        margin (N), until the force falls below the limit: the robot may back
-        off, not push harder, and the reading's jitter at rest (sensor noise,
-        contact solver) does not trip it again.
+        margin (N), then follows the lowest force since plus this margin down to
+        the limit: the robot may back off, not push harder, and the reading's
+        jitter (sensor noise, contact solver) does not trip it again.
     orientation_hold_gain_per_s: proportional gain (1/s) of the correction that
         holds the tool on its reference orientation (0 disables).
     ik: damped least squares parameters.

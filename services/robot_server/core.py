@@ -167,9 +167,11 @@ class RobotServerCore(ServiceCore):
         self._max_force_N = 0.0
         self._latest_force_N = 0.0
         #: Force above which a protective stop trips: the limit, or after an
-        #: unlock in over-limit contact the force held at rest plus a margin (may
-        #: back off, may not push harder) until the force falls below the limit.
+        #: unlock in over-limit contact the force held at rest plus a margin, then
+        #: the lowest force since plus the margin (may back off, may not push
+        #: harder), down to the limit.
         self._force_trip_N = config.force_limit_N
+        self._trip_margin_N = config.reenable_force_margin_N
         #: The protective stop's tick (None: not in protective stop).
         self._stopped_ns: int | None = None
         #: When the scenario's operator asks for an unlock (None: not due).
@@ -382,8 +384,12 @@ class RobotServerCore(ServiceCore):
 
     def _observe_force(self, force: float) -> None:
         """One reading of the watched force (``force_limit_source``): latch a trip."""
-        if force <= self.config.force_limit_N:
-            self._force_trip_N = self.config.force_limit_N
+        margin = self._trip_margin_N
+        if force + margin < self._force_trip_N:
+            # After an unlock in over-limit contact the threshold follows the force down
+            # as the robot backs off (plus the margin: the reading's jitter), to the
+            # limit; pushing back in trips. At the limit this changes nothing.
+            self._force_trip_N = max(self.config.force_limit_N, force + margin)
         if force > self._force_trip_N:
             # Kept until the tick, so a spike between ticks still trips.
             self._max_force_N = max(self._max_force_N, force)

@@ -7,7 +7,8 @@ Phases, on the sensor's sample time (``sample_ns``) only:
    ``v_z = (kp e + ki integral(e dt)) / B_p``, ``e = F_p - F_d``, positive v_z lifts);
 2. *dive*, 3 s after first contact (F_p >= 1 N): ``v_z = -V`` at ``ACCEL`` for 2 s,
    valid commands all along (the robot must stop it, not reject it);
-3. *hold zero*: an all-zero twist for 1.5 s (the robot server's re-enable gesture);
+3. *hold zero*: an all-zero twist for 1.5 s (once the robot server's re-enable gesture,
+   which issue 24 removed: it must not release the stop);
 4. *retreat*: ``v_z = +0.01`` m/s to the end.
 Every sample is answered (``in_reply_to``), so lockstep never waits on it.
 """

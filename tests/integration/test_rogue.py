@@ -4,7 +4,9 @@ A real controller process over Zenoh (127.0.0.1), lockstep runtime: normal regul
 then a dive into the surface at the profile's maximum tool speed. The robot must
 protective-stop on force, brake at its stop deceleration (not through the speedl
 lag), keep the peak force within ``limit + k_e (v^2/(2 a_stop) + v T_tick)`` + 10 %,
-and stay stopped until the controller re-enables it.
+and stay stopped, through the rogue's zero twists and its retreat commands, until an
+operator unlocks it (issue 24): on the UR5 the scenario's operator 6 s after the stop,
+on the Xmate7Pro nobody (stopped to the end).
 """
 
 from __future__ import annotations
@@ -25,10 +27,12 @@ ROGUE = Path(__file__).with_name("rogue_controller.py")
 
 
 
-@pytest.mark.parametrize("scenario,duration_s", [("default", 13.0), ("group3_flat", 11.0)])
+@pytest.mark.parametrize("scenario,duration_s,unlock_after_s",
+                         [("default", 17.0, 6.0), ("group3_flat", 11.0, None)])
 def test_rogue_controller_is_stopped_within_the_profile_bound(
-        tmp_path: Path, scenario: str, duration_s: float) -> None:
-    s = load_scenario(scenario, [], duration_s=duration_s)
+        tmp_path: Path, scenario: str, duration_s: float, unlock_after_s: float | None) -> None:
+    operator = [] if unlock_after_s is None else [f"operator.unlock_after_s={unlock_after_s}"]
+    s = load_scenario(scenario, operator, duration_s=duration_s)
     srv = s.robot.server
     v_max, a_stop = srv.max_tool_speed_m_s, srv.stop_decel_m_s2
     t_tick = srv.period_ms / 1e3
@@ -59,10 +63,18 @@ def test_rogue_controller_is_stopped_within_the_profile_bound(
     assert report["travel_m"] <= 1.1 * (brake_m + v * t_tick)
     assert m["safety"]["time_above_force_limit_s"] > 0.0
 
-    # Stopped until re-enabled: mode, and no motion once braked, though commanded down.
-    (re,) = [e for e in events if e.kind == "reenabled"]
-    t_re = re.stamp_ns * 1e-9
-    assert t_re > t_stop + 1.5  # the dive went on for 2 s: only the zero hold re-enabled it
+    # Stopped until unlocked: mode, and no motion once braked, though commanded down, then
+    # held at zero for 1.5 s (the old re-enable gesture), then commanded up.
+    assert not [e for e in events if e.kind == "reenabled"]
+    unlocked = [e for e in events if e.kind == "unlocked"]
+    if unlock_after_s is None:
+        assert not unlocked
+        assert m["safety"]["stopped_at_end"] is True
+        t_re = duration_s
+    else:
+        (re,) = unlocked
+        assert re.stamp_ns - stops[0].stamp_ns == round(unlock_after_s * 1e9)
+        t_re = re.stamp_ns * 1e-9
     states = [it.message for it in rec if isinstance(it.message, RobotState)]
     modes = {st.mode for st in states if t_stop < st.measured_ns * 1e-9 < t_re}
     assert modes == {"protective_stop"}
@@ -76,7 +88,9 @@ def test_rogue_controller_is_stopped_within_the_profile_bound(
             and rest_from <= it.message.stamp_ns * 1e-9 < t_re]
     assert len(qdot) > 10 and not np.any(qdot)
     assert len(z) > 10 and float(np.ptp(z)) < 1e-4 and float(np.min(z)) >= z[0] - 1e-6
-    # Running again after re-enable: the retreat lifts the tool.
+    if unlock_after_s is None:
+        return
+    # Running again after the unlock: the retreat lifts the tool.
     after = [st for st in states if st.measured_ns * 1e-9 > t_re]
     assert {st.mode for st in after} == {"running"}
     assert after[-1].tool_position_m[2] > z[-1] + 2e-3

@@ -10,13 +10,13 @@ from typing import Any
 
 import protocol
 from protocol import (
+    ROBOT_UNLOCK,
     ClockTick,
     Event,
     GroundTruth,
     JointTargets,
     Message,
     RobotState,
-    ROBOT_UNLOCK,
     ServiceStats,
     StepDone,
     Topic,

@@ -173,3 +173,32 @@ def test_operator_config_is_validated() -> None:
     assert OperatorConfig(unlock_after_s=6).unlock_after_ns == 6 * S
     with pytest.raises(ValueError, match="unlock_min_delay_s"):
         RobotServerConfig(unlock_min_delay_s=-1.0)
+
+
+def test_after_an_unlock_in_contact_the_threshold_follows_the_force_down() -> None:
+    """Unlocked at ~58 N (limit 50 N): backing off lowers the threshold with the force
+    (plus the 1 N margin), so pushing back in trips below the force held at the unlock,
+    while the backing off itself, jitter and all, never does."""
+    rng = np.random.default_rng(3)
+
+    def jittery(p: np.ndarray) -> np.ndarray:
+        return _spring(p) + np.array([0.0, 0.0, rng.uniform(-0.2, 0.2)])
+
+    cfg = RobotServerConfig(period_ms=8.0, T_R_s=0.0, stop_decel_m_s2=4.0,
+                            unlock_min_delay_s=0.2)
+    rig = Rig(cfg, CartesianPointKinematics(), Q0, force_fn=jittery)
+    seq = _stream(rig, (0, 0, -0.05, 0, 0, 0), 0, 400 * MS, 8 * MS)
+    rig.unlock_at(400 * MS)
+    seq = _stream(rig, (0, 0, 0.002, 0, 0, 0), 400 * MS, 1400 * MS, 8 * MS, seq0=seq)
+    rig.run_until(1400 * MS)
+    (unlocked,) = _event(rig, "unlocked")
+    held = unlocked.values["trip_threshold_N"] - 1.0
+    assert held > 55.0
+    assert len(rig.events("protective_stop")) == 1  # backing off 2 mm/s: no trip
+    f_now = K * (Z_SURFACE - rig.positions[-1][1][2])
+    assert f_now < held - 10.0
+    _stream(rig, (0, 0, -0.002, 0, 0, 0), 1400 * MS, 2400 * MS, 8 * MS, seq0=seq)
+    rig.run_until(2400 * MS)
+    first, second = _event(rig, "protective_stop")
+    assert first.values["force_N"] > 50.0
+    assert second.values["force_N"] < held - 5.0  # tripped on pushing back, below `held`
