@@ -267,13 +267,15 @@ CLAIMS: tuple[_Claim, ...] = (
            "0.5-2 N of contact force; eq. 12's x̂_d then jumps millimetres per sample and eq. "
            "13 adds ẍ_d·Δt (not divided by M_p) to the command: ±10-80 mm/s kicks that the "
            "robot's lag and acceleration limit turn into a net approach, so the sponge peaks "
-           "at ~43 N and trips the 50 N protective stop; ESE then restarts in contact, never "
-           "estimates k̂_e again and holds a fixed spring at ~17.6 N (a small std at the "
-           "wrong force). With the noise off the same case gives 10.02 N, std 0.06, peak "
-           "16.3 N (docs/controllers.md has the evidence). The paper itself warns that 'a "
-           "small estimation error of x̂_d will lead to a large fluctuation' (4.1). Two "
-           "implementation bugs were fixed on the way: the law anchored on x = 0 before the "
-           "first robot state, and the derivatives ran across the step of the first k̂_e."),
+           "at ~43 N and trips the 50 N protective stop; the robot stays stopped (issue 24: "
+           "nobody unlocks it), pressed at ~42.8 N with the sensor's 0.2 N of noise (a "
+           "small std at the wrong force; before issue 24 ESE's zero twists re-enabled it "
+           "and it held a fixed spring at ~17.6 N). With the noise off the same case "
+           "gives 10.02 N, std 0.06, peak 16.3 N (docs/controllers.md has the evidence). "
+           "The paper itself warns that 'a small estimation error of x̂_d will lead to a "
+           "large fluctuation' (4.1). Two implementation bugs were fixed on the way: the "
+           "law anchored on x = 0 before the first robot state, and the derivatives ran "
+           "across the step of the first k̂_e."),
     _Claim("ur5_overshoot_at_contact",
            "Group 2: the UR5 overshoots at contact (Section 4.2: F_pmax 15.93 / 14.76 / 14.07 N).",
            f"Every Group 2 case peaks above F_d + {OVERSHOOT_MARGIN_N} N before the steady "
