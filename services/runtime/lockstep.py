@@ -28,16 +28,17 @@ import zenoh
 
 from protocol import ClockTick, Event, StepDone, Topic, decode, encode, key, validate_rig
 from services.core import DEFAULT_MAX_PASSES, SERVICE_ORDER
+from services.runtime.lockstep_plan import RoundPlan
 from services.runtime.participants import (
     DEFAULT_ROUND_TIMEOUT_S,
     DEFAULT_START_TIMEOUT_S,
     MASTER_NAME,
-    PASSIVE_PREFIX,
     InProcessParticipant,
     LocalDone,
     LockstepError,
     ParticipantSpec,
 )
+from services.runtime.schedule import CascadeError, Instant, next_round_instant
 from services.runtime.zenoh_session import LivelinessWatcher, announce
 
 __all__ = ["ClockMaster", "LockstepSummary"]
@@ -116,6 +117,7 @@ class ClockMaster:
         self._seq_tick = 0
         self._seq_event = 0
         self._remote_wait_s = 0.0
+        self._pub_tick: Any = None  # the plan's clock/tick publisher, while it runs
         consumed: set[Topic] = set()
         for p in self.parts:
             consumed.update(p.inputs)
@@ -289,185 +291,100 @@ class ClockMaster:
 
     def _plan(self, pub_tick: Any) -> Generator[tuple[int, Sequence[str], float, int],
                                                 dict[str, StepDone], LockstepSummary]:
-        # Long: one generator over the run's shared state (counts, consumed seqs,
-        # wake-ups): it yields at each remote wait, so the plan survives being resumed from a
-        # zenoh callback; its helpers are closures over that state, not methods.
+        """The schedule's instants and passes (:mod:`.schedule`) as rounds: each pass
+        with an active participant is one round (a tick for the remote ones, plain calls
+        for the local ones). Yields at each remote wait, so the plan survives being
+        resumed from a zenoh callback. What counts as work is :class:`RoundPlan`'s."""
         parts = self.parts
-        names = [p.name for p in parts]
-        bit = {p.name: 1 << SERVICE_ORDER.index(p.name) for p in parts}
+        self._pub_tick = pub_tick
+        plan = RoundPlan(parts, self._consumed)
         summary = LockstepSummary(final_ns=self.start_ns)
         t0_wall = time.perf_counter()
-        counts: dict[str, int] = {}  # "<service>/<topic>" -> last seq
-        # consumed[(consumer, "<producer>/<topic>")]: last seq the consumer was told to handle
-        consumed: dict[tuple[str, str], int] = {}
-        wake: dict[str, int | None] = {}
-        consumed_topics = {t.value for t in self._consumed}
-        undeclared = {p.name: consumed_topics - {t.value for t in p.outputs} for p in parts}
-
-        def absorb(name: str, d: StepDone | LocalDone) -> None:
-            bad = undeclared[name]
-            for topic, last in d.published.items():
-                if topic in bad:
-                    raise LockstepError(
-                        f"{name} published {topic!r}, consumed by another participant but not "
-                        f"declared in its outputs "
-                        f"{sorted(consumed_topics - bad)}"
-                    )
-                if not topic.startswith(PASSIVE_PREFIX):
-                    counts[f"{name}/{topic}"] = last
-            wake[name] = None if d.next_wakeup_ns < 0 else d.next_wakeup_ns
-
-        # Round 0: every participant starts (core.start) and reports its wake-up and
-        # its core's passive inputs. The tick names the local ones too: remote hosts
-        # learn the participants from it.
-        local = self.local
-        remote_names = [n for n in names if n not in local]
-        dones_local = {n: lp.start(self.start_ns, names) for n, lp in local.items()}
-        r = self._tick(pub_tick, self.start_ns, {n: 0 for n in names}, {})
-        summary.ticks_sent += 1
-        passive: dict[str, frozenset[Topic]] = {}
-        dones0 = yield (r, remote_names, self.start_timeout_s, self.start_ns)
-        for p in parts:
-            d: StepDone | LocalDone = dones_local[p.name] if p.name in local else dones0[p.name]
-            reported = frozenset(Topic(k[len(PASSIVE_PREFIX):]) for k in d.published
-                                 if k.startswith(PASSIVE_PREFIX))
-            if p.passive and reported and frozenset(p.passive) != reported:
-                raise LockstepError(
-                    f"{p.name}: the spec's passive inputs {sorted(t.value for t in p.passive)} "
-                    f"differ from its core's {sorted(t.value for t in reported)}")
-            passive[p.name] = frozenset(p.passive) or reported
-            if not passive[p.name] <= set(p.inputs):
-                raise LockstepError(f"{p.name}: passive inputs are not all among its inputs")
-            absorb(p.name, d)
-
-        # Per participant: every (producer, key) it consumes; the keys of non-lazy
-        # producers' non-passive topics (pending ones activate it); the earlier
-        # producers of any input (dependencies when both are active) and of a
-        # non-passive input (an active one activates it).
-        feeds: dict[str, list[str]] = {}
-        activating: dict[str, list[str]] = {}
-        producers: dict[str, list[tuple[str, bool]]] = {}
-        for p in parts:
-            feeds[p.name], activating[p.name], producers[p.name] = [], [], []
-            for q in parts:
-                if q.name == p.name:
-                    continue
-                for tp in p.inputs:
-                    k = f"{q.name}/{tp.value}"
-                    feeds[p.name].append(k)
-                    if not q.lazy and tp not in passive[p.name]:
-                        activating[p.name].append(k)
-                if SERVICE_ORDER.index(q.name) < SERVICE_ORDER.index(p.name):
-                    outs = set(q.outputs)
-                    if outs & set(p.inputs):
-                        producers[p.name].append(
-                            (q.name, bool(outs & (set(p.inputs) - passive[p.name]))))
-
-        def unhandled(p: str, keys: list[str]) -> bool:
-            return any(counts.get(k, -1) > consumed.get((p, k), -1) for k in keys)
-
-        remote_bits = sum(bit[p.name] for p in parts if p.name not in local)
-        by_name = {p.name: p for p in parts}
-
-        def run_pass(T: int, active: dict[str, int]) -> _Steps:
-            # Local participants first (they all precede the remote ones): each sees
-            # what the earlier ones published in this pass, as a remote one would.
-            for name in active:
-                lp = local.get(name)
-                if lp is None:
-                    continue
-                self._round += 1
-                d = lp.run_round(T, self._round, counts)
-                summary.ticked += 1
-                for k in feeds[name]:
-                    consumed[(name, k)] = counts.get(k, -1)
-                absorb(name, d)
-            remote: dict[str, int] = {}
-            for name, deps in active.items():
-                if name in local:
-                    continue
-                p = by_name[name]
-                deps &= remote_bits  # local results are in the manifest already
-                if deps == 0 and not p.lazy and wake.get(name) != T \
-                        and not unhandled(name, activating[name]):
-                    continue  # activated by a local producer that had nothing for it
-                remote[name] = deps
-            if not remote:
-                return
-            manifest = dict(counts)
-            r = self._tick(pub_tick, T, remote, manifest)
-            summary.ticks_sent += 1
-            summary.ticked += len(remote)
-            dones = yield (r, list(remote), self.round_timeout_s, T)
-            for name, deps in remote.items():
-                pub = {qn: dones[qn].published for qn, _ in producers[name] if deps & bit[qn]}
-                for k in feeds[name]:
-                    qn, _, tv = k.partition("/")
-                    src = pub.get(qn)
-                    consumed[(name, k)] = (src.get(tv, -1) if src is not None
-                                           else manifest.get(k, -1))
-            for name, rd in dones.items():
-                absorb(name, rd)
-
-        T = self.start_ns
-        while True:
-            passes = 0
-            while True:
-                active: dict[str, int] = {}
-                for p in parts:
-                    w = wake.get(p.name)
-                    if p.lazy:
-                        work = passes == 0 and w is not None and w <= T
-                    else:
-                        if w is not None and w < T:
-                            raise LockstepError(
-                                f"{p.name} wants a wake-up at {w} ns, before {T} ns")
-                        work = w == T or unhandled(p.name, activating[p.name])
-                    deps = 0
-                    for qn, activates in producers[p.name]:
-                        if qn in active:
-                            deps |= bit[qn]
-                            if activates and not (p.lazy and passes > 0):
-                                work = True
-                    if work:
-                        active[p.name] = deps
-                if not active:
-                    break
-                passes += 1
-                if passes > self.max_passes:
-                    raise LockstepError(
-                        f"more than {self.max_passes} passes at t={T} ns: {list(active)} keep "
-                        "re-activating each other"
-                    )
-                yield from run_pass(T, active)
-            if passes:
+        yield from self._start_round(plan, summary)
+        names, lazy = plan.names, [p.lazy for p in parts]
+        T: int | None = self.start_ns
+        last = self.start_ns
+        while T is not None:
+            instant = Instant(T, names, plan.has_work, max_passes=self.max_passes)
+            try:
+                for ps in instant:
+                    active = {names[i]: plan.deps[i] for i in ps}
+                    if active:
+                        yield from self._run_pass(plan, summary, T, active)
+            except CascadeError as exc:
+                raise LockstepError(str(exc)) from exc
+            if instant.passes:
                 summary.instants += 1
-                summary.passes += passes
-            summary.final_ns = T
-            nonlazy = [w for p in parts if not p.lazy and (w := wake.get(p.name)) is not None]
-            lazy = [w for p in parts if p.lazy and (w := wake.get(p.name)) is not None]
-            nxt = min(nonlazy) if nonlazy else None
-            if nxt is not None and nxt <= self.until_ns:
-                T = nxt
-            elif lazy and min(lazy) <= self.until_ns:
-                T = self.until_ns  # flush: lazy participants step up to the end
-            else:
-                break
+                summary.passes += instant.passes
+            summary.final_ns = last = T
+            T = next_round_instant([plan.wake.get(n) for n in names], lazy, self.until_ns)
         # Final flush: whoever still holds unhandled (passive or lazy-deferred)
         # messages handles them at their own instants; by the contract that
         # publishes nothing another participant consumes, so one pass does.
-        flush = {x.name: 0 for x in parts if unhandled(x.name, feeds[x.name])}
+        flush = {x.name: 0 for x in parts if plan.unhandled(x.name)}
         if flush:
-            yield from run_pass(T, flush)
+            yield from self._run_pass(plan, summary, last, flush)
             summary.passes += 1
-        self._tick(pub_tick, T, {}, dict(counts), stop=True)
+        self._tick(self._pub_tick, last, {}, dict(plan.counts), stop=True)
         summary.ticks_sent += 1
         # Later participants first: a stand-in hands what it still holds to the
         # host it feeds, which then counts it in its final statistics.
-        for name in reversed(list(local)):
-            for topic, last in local[name].finish(T).items():
-                counts[f"{name}/{topic}"] = last
+        for name in reversed(list(self.local)):
+            for topic, n in self.local[name].finish(last).items():
+                plan.counts[f"{name}/{topic}"] = n
         summary.wall_s = time.perf_counter() - t0_wall
         summary.remote_wait_s = self._remote_wait_s
-        summary.published = {k: v + 1 for k, v in counts.items()}
+        summary.published = {k: v + 1 for k, v in plan.counts.items()}
         return summary
+
+    def _start_round(self, plan: RoundPlan, summary: LockstepSummary) -> _Steps:
+        """Round 0: every participant starts (core.start) and reports its wake-up and
+        its core's passive inputs. The tick names the local ones too: remote hosts
+        learn the participants from it."""
+        names = plan.names
+        local = self.local
+        dones: dict[str, StepDone | LocalDone] = {
+            n: lp.start(self.start_ns, names) for n, lp in local.items()}
+        r = self._tick(self._pub_tick, self.start_ns, {n: 0 for n in names}, {})
+        summary.ticks_sent += 1
+        remote = yield (r, [n for n in names if n not in local], self.start_timeout_s,
+                        self.start_ns)
+        dones.update(remote)
+        plan.started(dones)
+
+    def _run_pass(self, plan: RoundPlan, summary: LockstepSummary, T: int,
+                  active: dict[str, int]) -> _Steps:
+        """One pass at ``T``: local participants first, by plain calls (they all precede
+        the remote ones: each sees what the earlier ones published in this pass, as a
+        remote one would), then one tick for the remote ones that have work."""
+        local = self.local
+        for name in active:
+            lp = local.get(name)
+            if lp is None:
+                continue
+            self._round += 1
+            d = lp.run_round(T, self._round, plan.counts)
+            summary.ticked += 1
+            plan.told_local(name)
+            plan.absorb(name, d)
+        remote: dict[str, int] = {}
+        remote_bits = sum(plan.bit[n] for n in plan.names if n not in local)
+        for name, deps in active.items():
+            if name in local:
+                continue
+            deps &= remote_bits  # local results are in the manifest already
+            if deps == 0 and not plan.by_name[name].lazy and plan.wake.get(name) != T \
+                    and not plan.unhandled(name, plan.activating[name]):
+                continue  # activated by a local producer that had nothing for it
+            remote[name] = deps
+        if not remote:
+            return
+        manifest = dict(plan.counts)
+        r = self._tick(self._pub_tick, T, remote, manifest)
+        summary.ticks_sent += 1
+        summary.ticked += len(remote)
+        dones = yield (r, list(remote), self.round_timeout_s, T)
+        for name, deps in remote.items():
+            plan.told_remote(name, deps, dones, manifest)
+        for name, rd in dones.items():
+            plan.absorb(name, rd)

@@ -24,12 +24,11 @@ from services.runtime.participants import (
     MASTER_NAME,
     PASSIVE_PREFIX,
 )
+from services.runtime.schedule import Delivery, sort_deliveries
 from services.runtime.zenoh_session import LivelinessWatcher
 
 __all__ = ["Delivery", "LockstepHost"]
 
-#: One delivery: (stamp ns, source's SERVICE_ORDER index, seq, topic, message).
-Delivery = tuple[int, int, int, Topic, Message]
 
 
 class LockstepHost(ServiceHost):
@@ -258,7 +257,7 @@ class LockstepHost(ServiceHost):
         t_busy = time.perf_counter_ns()
         self._wait_ns.append(t_busy - t_wait)
         self._rounds += 1
-        deliveries.sort(key=lambda d: (d[0], d[1], d[2]))
+        sort_deliveries(deliveries)  # the schedule's order
         self._now = T
         for topic, err in invalid:
             self.invalid_count += 1

@@ -12,8 +12,8 @@ launcher, the recorder and a swapped controller see the same rig either way.
 
 Delivery. What a core here publishes reaches the cores here that consume it at
 the instant it was published (a link's latency is inside the publishing core,
-so that instant is the delivery), and each instant is visited as
-:func:`~services.runtime.inprocess.run_inprocess` visits it: passes in
+so that instant is the delivery), and each instant is visited as the schedule
+(:mod:`services.runtime.schedule`) says, as in-process: passes in
 ``SERVICE_ORDER``, deliveries before the timer. A timer that fires late is
 still handled at its own instant. So a group that holds every core of a rig
 publishes exactly what the in-process runtime does, however loaded the machine
@@ -33,10 +33,17 @@ from collections.abc import Callable, Sequence
 import zenoh
 
 from protocol import DecodeError, Message, Topic, key
-from services.core import DEFAULT_MAX_PASSES, SERVICE_ORDER, Outbound, ServiceCore
+from services.core import DEFAULT_MAX_PASSES, Outbound, ServiceCore
 from services.runtime.host import HostOptions, Inbox, Stopped
-from services.runtime.inprocess import CascadeError
 from services.runtime.realtime import RealtimeHost, wait_until_due
+from services.runtime.schedule import (
+    Delivery,
+    Instant,
+    Pass,
+    next_instant,
+    order_cores,
+    sort_deliveries,
+)
 from services.runtime.zenoh_session import announce
 
 __all__ = ["RealtimeGroup"]
@@ -60,7 +67,7 @@ class _Member(RealtimeHost):
         #: topic -> the members here that consume it
         self.local_consumers: dict[Topic, list[_Member]] = {}
         #: in-memory deliveries not handled yet: (stamp_ns, source order, seq, topic, msg)
-        self.pending: list[tuple[int, int, int, Topic, Message]] = []
+        self.pending: list[Delivery] = []
 
     def _deliver(self, topic: Topic, item: Message | DecodeError, arrival_ns: int) -> None:
         self.group.stream.append((arrival_ns, self, topic, item))
@@ -73,10 +80,6 @@ class _Member(RealtimeHost):
             msg = ob.message
             for m in self.local_consumers.get(ob.topic, ()):
                 m.pending.append((msg.stamp_ns, self.order, msg.seq, ob.topic, msg))
-
-
-def _delivery_key(d: tuple[int, int, int, Topic, Message]) -> tuple[int, int, int]:
-    return d[0], d[1], d[2]
 
 
 class RealtimeGroup:
@@ -100,8 +103,8 @@ class RealtimeGroup:
         #: (CLOCK_MONOTONIC arrival ns, member, topic, message | decode error), guarded by
         #: the inbox's lock
         self.stream: list[tuple[int, _Member, Topic, Message | DecodeError]] = []
-        ordered = sorted(cores, key=lambda c: SERVICE_ORDER.index(c.name))
-        self.members = [_Member(c, session, options, self) for c in ordered]
+        self.members = [_Member(c, session, options, self) for c in order_cores(cores)]
+        self.names = [m.name for m in self.members]
         self._wire()
         self._current: _Member | None = None
 
@@ -120,44 +123,42 @@ class RealtimeGroup:
             self.inbox.stop = True
             self.inbox.cond.notify_all()
 
-    # -- one instant, as run_inprocess visits it ----------------------------------------
+    # -- one instant, as the schedule says ------------------------------------------------
     def _instant(self, t_ns: int, now: Callable[[], int], *, timers: bool = True) -> None:
-        """Passes in ``SERVICE_ORDER`` at ``t_ns`` until no core has a delivery pending or
-        a timer due then: each handles its deliveries (by stamp, source, seq), then its
-        timer; a message reaches later cores in the same pass, earlier ones in the next.
-        ``timers=False``: the deliveries only (after an arrival, which may come while
-        timers are overdue; those fire at their own instants next)."""
-        for _ in range(self.max_passes):
-            worked = False
-            for m in self.members:
-                w = m.core.next_wakeup_ns()
-                due = timers and w is not None and w <= t_ns
-                if not m.pending and not due:
-                    continue
-                worked = True
+        """The schedule's passes at ``t_ns`` (:class:`~.schedule.Instant`), each active core
+        handling its deliveries, then its timer if due; at the instant, even when the wall
+        clock is past it (late). ``timers=False``: the deliveries only (after an arrival,
+        which may come while timers are overdue; those fire at their own instants next)."""
+        members = self.members
+
+        def has_work(i: int, _ps: Pass) -> bool:
+            m = members[i]
+            return bool(m.pending) or (timers and self._due(m, t_ns))
+
+        for ps in Instant(t_ns, self.names, has_work, max_passes=self.max_passes):
+            for i in ps:
+                m = members[i]
                 self._current = m
                 m._now = max(m._now, t_ns)
                 if m.pending:
                     p, m.pending = m.pending, []
-                    p.sort(key=_delivery_key)
-                    for _stamp, _src, _seq, topic, msg in p:
-                        # At the instant, even when the wall clock is past it (late).
+                    for _stamp, _src, _seq, topic, msg in sort_deliveries(p):
                         m.publish(m.core.on_message(topic, msg, t_ns))
-                if due and w is not None:
+                w = m.core.next_wakeup_ns()
+                if timers and w is not None and w <= t_ns:
                     m._record_fire(w, now())
                     m.publish(m.core.on_timer(w))
                     nw = m.core.next_wakeup_ns()
                     if nw is not None and nw <= now():
                         m._overruns += 1
-            if not worked:
-                return
-        busy = [m.name for m in self.members if m.pending]
-        raise CascadeError(f"more than {self.max_passes} passes at t={t_ns} ns: {busy} keep "
-                           "re-activating each other with same-instant messages")
+
+    @staticmethod
+    def _due(m: _Member, t_ns: int) -> bool:
+        w = m.core.next_wakeup_ns()
+        return w is not None and w <= t_ns
 
     def _next_wakeup(self) -> int | None:
-        ws = [w for m in self.members if (w := m.core.next_wakeup_ns()) is not None]
-        return min(ws) if ws else None
+        return next_instant((m.core.next_wakeup_ns() for m in self.members), None)
 
     def _handle_arrivals(self, items: list[tuple[int, _Member, Topic, Message | DecodeError]],
                          t0: int, now: Callable[[], int]) -> None:
