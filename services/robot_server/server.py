@@ -40,22 +40,32 @@ __all__ = [
 REST_EPS = 1e-9
 
 
-def _norm(v: np.ndarray) -> float:
-    """``float(np.linalg.norm(v))`` of a 1-D vector, without its ~5 µs of dispatch.
+def _sumsq(values: list[float]) -> float:
+    """Sum of squares, left to right, on Python floats.
 
-    For a real 1-D array ``np.linalg.norm`` computes ``sqrt(v.dot(v))``; this does
-    the same two operations (both sqrt's are correctly rounded), so the result is
-    bit-identical. Other dtypes take ``np.linalg.norm`` itself.
+    Not ``ndarray.dot``: how numpy sums a dot product (in order, pairwise, with SIMD
+    lanes or FMA) depends on the CPU it runs on (on an AMD EPYC host ``v.dot(v)`` of
+    3 floats differs from the ordered sum in the last bit), and a recording must not.
     """
+    total = 0.0
+    for x in values:
+        total = total + x * x
+    return total
+
+
+def _norm(v: np.ndarray) -> float:
+    """Euclidean norm of a 1-D vector, the same bits on every CPU (see ``_sumsq``)."""
     if type(v) is np.ndarray and v.dtype == np.float64 and v.ndim == 1:
-        return math.sqrt(v.dot(v))
+        if v.shape == (3,):
+            x, y, z = v.tolist()
+            return _norm3(x, y, z)
+        return math.sqrt(_sumsq(v.tolist()))
     return float(np.linalg.norm(v))
 
 
 def _norm3(x: float, y: float, z: float) -> float:
-    """``_norm`` of a float64 3-vector on Python floats: ``ndarray.dot`` of 3 (and 4)
-    elements sums the squares left to right without FMA here (a test checks it on
-    random vectors), so ``(x*x + y*y) + z*z`` is the same sum, bit for bit."""
+    """``_norm`` of a float64 3-vector on Python floats: ``(x*x + y*y) + z*z``, the
+    left-to-right sum of ``_sumsq``, without building a list."""
     return math.sqrt(x * x + y * y + z * z)
 
 
@@ -313,7 +323,7 @@ def quat_integrate_floats(q_xyzw: list[float], wx: float, wy: float, wz: float,
     s = math.sin(theta / 2.0)
     dq = [wx / n * s, wy / n * s, wz / n * s, math.cos(theta / 2.0)]
     x, y, z, w = _quat_mul_floats(dq, q_xyzw)
-    # ndarray.dot of 4 elements: the same left-to-right sum (see _norm3).
+    # The left-to-right sum of _sumsq, unrolled.
     m = math.sqrt(x * x + y * y + z * z + w * w)
     return [x / m, y / m, z / m, w / m]
 

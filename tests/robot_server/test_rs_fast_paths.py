@@ -123,27 +123,35 @@ def _quat_mul_numpy(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ])
 
 
+def _sumsq(v: np.ndarray) -> float:
+    """The ordered sum of squares the robot server computes on every CPU."""
+    total = 0.0
+    for x in v.tolist():
+        total = total + x * x
+    return total
+
+
 def _rotation_error_numpy(ref: np.ndarray, cur: np.ndarray) -> np.ndarray:
     """The formulation on numpy float64 scalars that rotation_error replaced."""
     inv = np.array([-cur[0], -cur[1], -cur[2], cur[3]])
     q = _quat_mul_numpy(ref, inv)
     if q[3] < 0.0:
         q = -q
-    s = math.sqrt(q[:3].dot(q[:3]))
+    s = math.sqrt(_sumsq(q[:3]))
     if s < 1e-12:
         return 2.0 * q[:3]
     return (2.0 * math.atan2(s, q[3]) / s) * q[:3]
 
 
 def _quat_integrate_numpy(q: np.ndarray, omega: np.ndarray, dt_s: float) -> np.ndarray:
-    n = math.sqrt(omega.dot(omega))
+    n = math.sqrt(_sumsq(omega))
     theta = n * dt_s
     if theta == 0.0:
         return q.copy()
     axis = omega / n
     dq = np.concatenate([axis * math.sin(theta / 2.0), [math.cos(theta / 2.0)]])
     out = _quat_mul_numpy(dq, q)
-    return out / math.sqrt(out.dot(out))
+    return out / math.sqrt(_sumsq(out))
 
 
 def test_float_quaternion_helpers_match_the_numpy_formulation() -> None:
@@ -169,7 +177,7 @@ def test_clamp_twist_unclamped_is_an_exact_copy() -> None:
         t[i % 6] = -0.0
         got, clamped = clamp_twist(t, 0.5, 1.0)
         lin, ang = t[:3], t[3:]
-        n_lin, n_ang = math.sqrt(lin.dot(lin)), math.sqrt(ang.dot(ang))
+        n_lin, n_ang = math.sqrt(_sumsq(lin)), math.sqrt(_sumsq(ang))
         want = np.concatenate([lin if n_lin <= 0.5 else lin * (0.5 / n_lin),
                                ang if n_ang <= 1.0 else ang * (1.0 / n_ang)])
         assert _same(got, want) and clamped == (n_lin > 0.5 or n_ang > 1.0)

@@ -13,6 +13,7 @@ import numpy as np
 from services.robot_server.server import (
     REST_EPS,
     VelocityShaper,
+    _norm3,
     clamp_angular,
     clamp_twist,
     quat_integrate,
@@ -20,14 +21,24 @@ from services.robot_server.server import (
     rotation_error,
     rotation_error_floats,
 )
+from services.robot_server.server import _norm as server_norm
 
 
 def _bits(a: object) -> list[int]:
     return np.asarray(a, dtype=np.float64).view(np.int64).tolist()
 
 
+def _sumsq(v: np.ndarray) -> float:
+    """The oracle's dot product: the ordered sum the robot server computes on every CPU
+    (``ndarray.dot`` may fuse or reorder it, depending on the CPU)."""
+    total = 0.0
+    for x in v.tolist():
+        total = total + x * x
+    return total
+
+
 def _norm(v: np.ndarray) -> float:
-    return math.sqrt(v.dot(v))
+    return math.sqrt(_sumsq(v))
 
 
 def _limit_norm(v: np.ndarray, limit: float) -> np.ndarray:
@@ -93,20 +104,20 @@ class _NumpyShaper:
         return self.output
 
 
-def test_dot_of_3_and_4_floats_is_the_left_to_right_sum() -> None:
-    """What _norm3 (and quat_integrate_floats) rely on: ndarray.dot here adds in order."""
+def test_norms_are_the_left_to_right_sum_whatever_the_cpu() -> None:
+    """What _norm3 and quat_integrate_floats rely on: every norm is the ordered sum of
+    squares, never ``ndarray.dot`` (whose summation depends on the CPU), so the robot
+    server's numbers, and the recordings, are the same bits on every machine."""
     rng = np.random.default_rng(11)
     for k in range(20000):
-        v = rng.standard_normal(3 + k % 2) * 10.0 ** rng.integers(-12, 12)
+        v = rng.standard_normal(3 + k % 4) * 10.0 ** rng.integers(-12, 12)
         x = v.tolist()
-        s = x[0] * x[0] + x[1] * x[1] + x[2] * x[2]
-        if len(x) == 4:
-            s = s + x[3] * x[3]
-        assert _bits(v.dot(v)) == _bits(s)
-        six = rng.standard_normal(6)
-        for part in (six[:3], six[3:]):
-            y = part.tolist()
-            assert _bits(part.dot(part)) == _bits(y[0] * y[0] + y[1] * y[1] + y[2] * y[2])
+        s = 0.0
+        for e in x:
+            s = s + e * e
+        assert _bits(server_norm(v)) == _bits(math.sqrt(s))
+        if len(x) == 3:
+            assert _bits(_norm3(*x)) == _bits(math.sqrt(s))
 
 
 def _random_target(rng: np.random.Generator, held: np.ndarray) -> np.ndarray:
