@@ -22,7 +22,10 @@ EXIT_CONFIG = 2
 
 def _add_scenario_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, help="override the scenario's seed")
-    p.add_argument("--duration", type=float, metavar="S", help="override duration_s")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="override duration_s; when the statistics window (steady_from_s) "
+                   "would start after the new end it keeps its fraction of the run "
+                   "(100 s with t >= 40 s becomes, at 30 s, t >= 12 s)")
     p.add_argument(
         "--set",
         action="append",
@@ -85,6 +88,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="realtime: plant, ft_sensor and robot_server in one process (one clock, one "
         "spin, in-memory hand-over; for small machines; default: one process each)",
     )
+    p.add_argument(
+        "--require", action="append", default=[], metavar="PROPERTY",
+        help="exit 1 unless the run has this property of the suite's verdict "
+        "(docs/suite.md): stable, bounded, settled, no_limit_cycle, no_stops, or "
+        "METRIC<op>VALUE with METRIC peak, max, std, error, settle (e.g. peak<=20N); "
+        "repeatable")
     _add_scenario_args(p)
     add_zenoh_args(p)
 

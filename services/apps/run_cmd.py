@@ -6,6 +6,7 @@ import argparse
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 from services.config.scenario import Scenario, dump_scenario, load_scenario
 from services.launch.errors import RunFailed
@@ -33,6 +34,17 @@ def _scenario(args: argparse.Namespace, scenario: str, rig: str | None) -> Scena
 
 
 def run_command(args: argparse.Namespace) -> int:
+    from services.apps.suite.require import (
+        RequireError,
+        check_run_requirement,
+        parse_run_requirement,
+    )
+
+    try:
+        reqs = [parse_run_requirement(r) for r in getattr(args, "require", None) or []]
+    except RequireError as exc:
+        print(f"forcehil run: {exc}", file=sys.stderr)
+        return 2
     s = _scenario(args, args.scenario, args.rig)
     try:
         m = run_scenario(s, args.runtime, args.out, controller_cmd=args.controller,
@@ -42,6 +54,7 @@ def run_command(args: argparse.Namespace) -> int:
         print(f"forcehil run: failed: {exc}", file=sys.stderr)
         return 1
     out = Path(args.out) if args.out else default_out_dir(s)
+    verdict, warnings = _judge(s, out, m)
 
     def num(name: str) -> str:
         v = m.get(name)
@@ -49,8 +62,12 @@ def run_command(args: argparse.Namespace) -> int:
 
     print(f"{s.name}: mean {num('mean_force_N')} N, std {num('std_force_N')} N, "
           f"max {num('max_force_N')} N (t >= {s.steady_from_s:g} s), "
-          f"peak {num('peak_force_N')} N, rtf {num('rtf')}")
+          f"peak {num('peak_force_N')} N, rtf {num('rtf')}, "
+          + ("stable" if verdict["stable"] else
+             "UNSTABLE: " + "; ".join(verdict["reasons"])))
     print(f"wrote {out}/recording.mcap, metrics.json, force.png")
+    for w in warnings:
+        print(f"forcehil run: WARNING: {w}", file=sys.stderr)
     if args.runtime == "realtime":
         late = realtime_timing_warnings(m)
         if late:
@@ -62,7 +79,23 @@ def run_command(args: argparse.Namespace) -> int:
                   file=sys.stderr)
             for line in late:
                 print(f"    {line}", file=sys.stderr)
-    return 0
+    failed = [r for r in (check_run_requirement(q, verdict) for q in reqs) if not r.passed]
+    for r in failed:
+        print(f"forcehil run: FAIL --require {r.requirement.text}: {'; '.join(r.failures)}",
+              file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _judge(s: Scenario, out: Path, m: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
+    """The suite's verdict and the run's warnings, also written into metrics.json."""
+    from services.apps.verdict import judge_run
+    from services.recorder.metrics import write_metrics
+
+    v, warnings = judge_run(s, out, m)
+    m["verdict"] = v.to_dict()
+    m["warnings"] = warnings
+    write_metrics(m, out / "metrics.json")
+    return m["verdict"], warnings
 
 
 def service_command(args: argparse.Namespace) -> int:

@@ -10,7 +10,9 @@ Layout of a recording:
   (``proto_codec``) or a JSON schema (``json_codec``), so Foxglove knows every
   field and can plot it (``/forcehil/default/ft/wrench.force_N[2]``);
 - ``publish_time`` = the message's ``stamp_ns``; ``log_time`` = when the
-  recorder got it (the caller says; the in-process runtime uses the stamp);
+  recorder got it, on the rig's clock (the caller says; in simulated time it is
+  the stamp of the rig's own messages, and the rig's receive time of a swapped
+  controller's: ``services/recorder/rig_clock.py``);
 - a metadata record ``forcehil.scenario`` with the scenario, seed, runtime and
   config dump, written first so that it survives a crash.
 
@@ -51,6 +53,7 @@ from services.recorder.json_codec import (
     schema_name,
 )
 from services.recorder.mcap_append import MessageAppender
+from services.recorder.rig_clock import is_rig_message, is_rig_topic, topic_of_key
 
 __all__ = [
     "DEFAULT_CHUNK_SIZE",
@@ -295,6 +298,7 @@ class Recording(list[RecordedMessage]):
     metadata: MCAP metadata records by name.
     skipped: per topic, messages read but not decoded (not of the ``types`` asked for).
     skipped_last_stamp_ns: the latest ``stamp_ns`` (MCAP ``publish_time``) among them.
+    skipped_rig_last_stamp_ns: the same among those on the rig's own streams.
     """
 
     def __init__(self) -> None:
@@ -304,6 +308,7 @@ class Recording(list[RecordedMessage]):
         self.metadata: dict[str, dict[str, str]] = {}
         self.skipped: Counter[str] = Counter()
         self.skipped_last_stamp_ns: int | None = None
+        self.skipped_rig_last_stamp_ns: int | None = None
 
     @property
     def recovered(self) -> int:
@@ -320,6 +325,16 @@ class Recording(list[RecordedMessage]):
         if self.skipped_last_stamp_ns is not None:
             stamps.append(self.skipped_last_stamp_ns)
         return max(stamps) if stamps else None
+
+    def rig_last_stamp_ns(self) -> int | None:
+        """The latest stamp on the rig's own clock (:func:`is_rig_message`): what a
+        swapped controller writes in its stamps never moves it. Falls back to
+        :meth:`last_stamp_ns` for a recording with none of the rig's streams."""
+        stamps = [m.message.stamp_ns for m in self
+                  if is_rig_message(topic_of_key(m.topic), m.message)]
+        if self.skipped_rig_last_stamp_ns is not None:
+            stamps.append(self.skipped_rig_last_stamp_ns)
+        return max(stamps) if stamps else self.last_stamp_ns()
 
     def of_type(self, cls: type[protocol.Message]) -> list[RecordedMessage]:
         return [m for m in self if isinstance(m.message, cls)]
@@ -417,6 +432,10 @@ def _take(rec: Any, state: _ReadState, out: Recording) -> None:
             last = out.skipped_last_stamp_ns
             if last is None or rec.publish_time > last:
                 out.skipped_last_stamp_ns = rec.publish_time
+            if is_rig_topic(topic_of_key(ch.topic)):
+                last = out.skipped_rig_last_stamp_ns
+                if last is None or rec.publish_time > last:
+                    out.skipped_rig_last_stamp_ns = rec.publish_time
             return
         enc = ENCODINGS.get(ch.message_encoding)
         if enc is None:

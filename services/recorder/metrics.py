@@ -53,6 +53,7 @@ from services.recorder.forces import (
     truth_steps,
 )
 from services.recorder.mcap_writer import SCENARIO_METADATA, RecordedMessage, Recording
+from services.recorder.rig_clock import is_rig_message, topic_of_key
 from services.recorder.safety import (
     MAX_LISTED_EVENTS,
     STOP_KINDS,
@@ -317,10 +318,13 @@ def compute_metrics(
     msgs = [it.message for it in items]
     if isinstance(recording, Recording):
         # Also the messages a reader with ``types=METRICS_TYPES`` counted but skipped.
-        last = recording.last_stamp_ns()
+        # The rig's clock only: a swapped controller's stamps say nothing of it.
+        last = recording.rig_last_stamp_ns()
         topic_counts = recording.counts()
     else:
-        last = max((m.stamp_ns for m in msgs), default=None)
+        rig = [it.message.stamp_ns for it in items
+               if is_rig_message(topic_of_key(it.topic), it.message)]
+        last = max(rig or [m.stamp_ns for m in msgs], default=None)
         topic_counts = dict(Counter(it.topic for it in items))
     sim_s = (last - t0_ns) * _NS if last is not None else 0.0
     if duration_s is None:
@@ -394,8 +398,10 @@ def compute_metrics(
         **_service_stats(stats_last),
     }
     if isinstance(recording, Recording):
+        # "recovered" only means something for a file a killed writer left (no footer).
         out["recording"] = {"truncated": recording.truncated, "tail_error": recording.tail_error,
-                            "recovered": recording.recovered}
+                            "messages_read": recording.recovered,
+                            "recovered": recording.recovered if recording.truncated else 0}
     result: dict[str, Any] = _finite_or_none(out)
     return result
 

@@ -4,7 +4,9 @@ Two entry points, one recorder:
 
 - in-process: ``sink(key, message, encoded)`` - the runtime already holds the
   decoded message; the log time is the message's ``stamp_ns`` (the in-process
-  clock delivers at publish time), so the recording is deterministic;
+  clock delivers at publish time), so the recording is deterministic; a message
+  from outside the rig (a swapped controller's command) is logged at the rig's
+  receive time instead (:mod:`services.recorder.rig_clock`);
 - Zenoh: ``sink.record(key, payload, arrival_ns)`` - the service host
   (``services/runtime/``) subscribes to :func:`subscription_key` and hands over
   raw bytes with its arrival time. Payloads that fail
@@ -36,6 +38,7 @@ from services.recorder.metrics import (
     pressing_force,
     write_metrics,
 )
+from services.recorder.rig_clock import RigClock
 
 __all__ = [
     "RecorderSink",
@@ -67,6 +70,7 @@ class RecorderSink:
         self.foreign: Counter[str] = Counter()
         self.late: Counter[str] = Counter()
         self.last_error: dict[str, str] = {}
+        self.clock = RigClock()
 
     @classmethod
     def open(cls, path: str | os.PathLike[str], *, rig: str | None = None,
@@ -87,7 +91,8 @@ class RecorderSink:
     needs_bytes = False
 
     def __call__(self, key: str, message: protocol.Message, encoded: bytes) -> None:
-        """In-process entry: record ``message`` with log time = its ``stamp_ns``.
+        """In-process entry: record ``message`` with log time = its ``stamp_ns`` on the
+        rig's clock (a command: the rig's receive time, see :class:`RigClock`).
 
         ``encoded`` is what went on the (virtual) wire; it is not needed to
         record, but the signature matches the runtime's sink protocol.
@@ -95,8 +100,12 @@ class RecorderSink:
         with self._lock:
             if not self._accept_key(key):
                 return
+            self._write(self.clock.admit(key, message))
+
+    def _write(self, items: list[tuple[str, protocol.Message, int]]) -> None:
+        for key, message, log_ns in items:
             try:
-                self.recorder.record(key, message, message.stamp_ns)
+                self.recorder.record(key, message, log_ns)
             except ValueError as exc:
                 # An in-process message never went through the decoder; one that
                 # cannot be stored (NaN, negative stamp) is counted, and the run
@@ -127,9 +136,12 @@ class RecorderSink:
             self.recorder.maybe_flush(now_ns)
 
     def counts(self) -> dict[str, int]:
-        """Messages recorded per key."""
+        """Messages recorded per key (held commands too: :class:`RigClock`)."""
         with self._lock:
-            return self.recorder.counts()
+            counts = self.recorder.counts()
+            for k, n in self.clock.pending_counts().items():
+                counts[k] = counts.get(k, 0) + n
+            return counts
 
     def max_seq(self) -> dict[str, int]:
         """Highest ``seq`` recorded per key."""
@@ -150,6 +162,7 @@ class RecorderSink:
         """End of run: flush and finalise the file (summary + footer). Idempotent."""
         with self._lock:
             if not self.recorder.closed:
+                self._write(self.clock.drain())
                 if now_ns is not None:
                     self.recorder.add_metadata("forcehil.run_end", {
                         "stop_ns": now_ns,

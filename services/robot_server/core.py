@@ -178,6 +178,9 @@ class RobotServerCore(ServiceCore):
         self._latest_answered = -1
         #: Why commands were rejected (``rejected`` counts them per topic).
         self.reject_reasons: Counter[str] = Counter()
+        #: The latest rejection, ``"<reason>: <field> <detail>"`` (every one, while the
+        #: events are rate-limited: what ``forcehil check-controller`` reports).
+        self.last_rejection = ""
         #: Commands accepted but scaled down to the speed limits.
         self.clamped = 0
         #: Valid commands that could not move the robot (protective stop).
@@ -250,6 +253,7 @@ class RobotServerCore(ServiceCore):
     def _reject(self, topic: Topic, reason: str, field: str, detail: str,
                 now_ns: int) -> list[Outbound]:
         self.reject_reasons[reason] += 1
+        self.last_rejection = f"{reason}: {field} {detail}"
         return self.on_invalid(topic, OutOfRange(field, f"{reason}: {detail}"), now_ns)
 
     def _receive_command(self, cmd: VelocityCommand, now_ns: int) -> list[Outbound]:

@@ -43,7 +43,15 @@ def test_in_process_sink_logs_at_the_stamp(tmp_path: Path) -> None:
     got = read_recording(tmp_path / "r.mcap")
     assert not got.truncated
     assert [(r.topic, r.message) for r in got] == msgs
-    assert all(r.log_time_ns == r.message.stamp_ns for r in got)
+    # The rig's own messages log at their stamps; a command at the rig's receive
+    # time, the instant of the sample it answers (services/recorder/rig_clock.py).
+    sample_at = {r.message.seq: r.message.stamp_ns for r in got
+                 if isinstance(r.message, protocol.WrenchSample)}
+    for r in got:
+        if isinstance(r.message, protocol.VelocityCommand):
+            assert r.log_time_ns == sample_at[r.message.in_reply_to] != r.message.stamp_ns
+        else:
+            assert r.log_time_ns == r.message.stamp_ns, r.topic
     end = got.metadata["forcehil.run_end"]
     assert json.loads(end["stop_ns"]) == 5_000_000_000
     assert sum(json.loads(end["counts"]).values()) == len(msgs)

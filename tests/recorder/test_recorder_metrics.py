@@ -220,7 +220,7 @@ def test_compute_metrics_report(tmp_path: Path) -> None:
                                                     "period_p99_ns": 8.2e6}}
     assert m["services"]["robot_server"]["stamp_ns"] == 59_000_000_000
     assert m["recording"] == {"truncated": False, "tail_error": None,
-                              "recovered": len(rec)}
+                              "messages_read": len(rec), "recovered": 0}
 
     out = write_metrics(m, tmp_path / "out" / "metrics.json")
     assert json.loads(out.read_text()) == json.loads(json.dumps(m))

@@ -7,8 +7,10 @@ from differences of ``sample_ns`` only, as the protocol requires; a sample that
 does not advance ``sample_ns`` is answered but not integrated.
 
 ``--fault wallclock`` takes dt from its own clock instead; ``--fault skip``
-answers only every other sample. Both break the contract on purpose, for the
-tests of ``forcehil check-controller``.
+answers only every other sample; ``--fault ownclock`` stamps its commands with its
+own clock (``time.monotonic_ns()``) instead of the sample's ``stamp_ns``;
+``--fault notoken`` declares no liveliness token. All break the contract on
+purpose, for the tests of ``forcehil check-controller`` and ``forcehil run``.
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ MAX_SPEED = 0.05  # m/s
 
 def main() -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--fault", choices=["none", "wallclock", "skip"], default="none")
+    ap.add_argument("--fault", choices=["none", "wallclock", "skip", "ownclock", "notoken"],
+                    default="none")
     fault = ap.parse_args().fault
     rig = os.environ.get("FORCEHIL_RIG", "default")
     f_d = float(os.environ.get("FORCEHIL_DESIRED_FORCE_N", "10"))
@@ -42,7 +45,8 @@ def main() -> int:
     conf.insert_json5("listen/endpoints", repr(listen).replace("'", '"'))
     session = zenoh.open(conf)
     prefix = f"forcehil/{rig}"
-    token = session.liveliness().declare_token(f"{prefix}/alive/controller")
+    token = None if fault == "notoken" else \
+        session.liveliness().declare_token(f"{prefix}/alive/controller")
     pub = session.declare_publisher(f"{prefix}/robot/command")
     state: dict[str, Any] = {"seq": 0, "last_ns": None, "last_wall": None, "integral": 0.0,
                              "n": 0}
@@ -70,7 +74,8 @@ def main() -> int:
             vz = (KP * e + KI * state["integral"]) / B_P
             vz = max(-MAX_SPEED, min(MAX_SPEED, vz))
             cmd = {"v": [1, 0], "type": "command", "seq": state["seq"],
-                   "stamp_ns": int(m["stamp_ns"]), "source": "ref_controller",
+                   "stamp_ns": time.monotonic_ns() if fault == "ownclock"
+                   else int(m["stamp_ns"]), "source": "ref_controller",
                    "twist": [0.0, 0.0, float(vz), 0.0, 0.0, 0.0], "accel_m_s2": 0.5,
                    "watchdog_ns": 200_000_000, "in_reply_to": int(m["seq"])}
             state["seq"] += 1
@@ -84,7 +89,8 @@ def main() -> int:
             time.sleep(0.5)
     finally:
         sub.undeclare()
-        token.undeclare()
+        if token is not None:
+            token.undeclare()
         session.close()
     return 0
 

@@ -47,3 +47,25 @@ def test_silent_process_fails_subscribes() -> None:
     c = r.get("subscribes (first start)")
     assert c is not None and not c.passed
     assert "DOES NOT conform" in format_report(r)
+
+
+def test_own_clock_stamps_fail_with_the_robot_servers_rule(tmp_path: Path) -> None:
+    """The controller that stamps with time.monotonic_ns(): run rejects every command
+    as ``future`` (issue 28), so check-controller fails it, naming the rule."""
+    r = check_controller(f"{REF} --fault ownclock", log_path=str(tmp_path / "ctl.log"))
+    text = format_report(r)
+    assert not r.passed, text
+    c = r.get("accepted by the robot server (first start)")
+    assert c is not None and not c.passed, text
+    assert "rule 'future'" in c.detail and "stamp_ns" in c.detail, c.detail
+    assert "DOES NOT conform" in text
+
+
+def test_missing_liveliness_token_fails(tmp_path: Path) -> None:
+    r = check_controller(f"{REF} --fault notoken", log_path=str(tmp_path / "ctl.log"))
+    text = format_report(r)
+    assert not r.passed, text
+    c = r.get("alive (first start)")
+    assert c is not None and not c.passed and "required in lockstep" in c.detail, text
+    assert "FAIL alive (first start)" in text
+    assert not any(line.lstrip().startswith("WARN") for line in text.splitlines()), text

@@ -6,14 +6,19 @@ environment of PROTOCOL.md ("How a controller process learns where to
 connect") and plays the F/T sensor itself, publishing synthetic
 :class:`~protocol.WrenchSample` messages. Checks, in order:
 
-- ``alive``: the process declares ``forcehil/<rig>/alive/controller`` (PROTOCOL.md
-  says *should*: a warning, not a failure);
+- ``alive``: the process declares ``forcehil/<rig>/alive/controller`` (a lockstep
+  run waits for it and fails without it: a failure here too);
 - ``subscribes``: a subscriber matches ``forcehil/<rig>/ft/wrench`` (Zenoh
   matching status of the checker's publisher) within the start timeout;
 - ``answers``: every sample gets exactly one command with ``in_reply_to`` = its seq;
 - ``valid``: every reply decodes as a VelocityCommand (``protocol.decode``), its
   ``seq`` counts 0, 1, 2 ... per process, ``watchdog_ns`` > 0, and the twist is
   within the rig robot's speed limits;
+- ``accepted by the robot server``: every command, in arrival order, goes through
+  the robot server's own checks (a :class:`RobotServerCore` of the scenario, the
+  code ``forcehil run`` uses), handled at the instant of the sample it answers, as
+  in lockstep; any command it rejects (``future``, ``stale``, ``out_of_order``,
+  ``over_limit``, ``malformed``) fails the check, naming the rule;
 - ``latency``: every reply arrives within the budget (the sensor period, at least
   20 ms of wall time) — what a realtime rig allows before the robot's next ticks;
 - ``dropped sample``: one sample is never sent (seq and sample_ns jump as behind
@@ -25,6 +30,7 @@ connect") and plays the F/T sensor itself, publishing synthetic
 - ``restart``: the process is killed (SIGTERM to its process group, SIGKILL after
   a grace), its liveliness token disappears, and a fresh start answers again.
 
+Every check ``forcehil run`` enforces is a failure here, never a warning.
 Every wait is bounded; the process group is always killed at the end.
 """
 
@@ -192,6 +198,76 @@ class _Pass:
     invalid: list[str]
     bad_seq: str | None
     sent: list[int]
+    #: Commands the robot server rejected, and the first rejection of each rule.
+    rejected: int = 0
+    commands: int = 0
+    rules: dict[str, str] = field(default_factory=dict)
+
+
+class _RobotValidation:
+    """The robot server's acceptance of a command stream: ``RobotServerCore`` itself.
+
+    Each pass is a fresh robot (a run starts one); a command is handled at the
+    instant of the sample it answers (what lockstep does), and the robot's timers
+    run in between, so the checks made when the command link delivers a command
+    (``out_of_order``, ``stale``) apply as in a run.
+    """
+
+    def __init__(self, scenario: Any, start_ns: int) -> None:
+        from services.assembly import build_core
+        from services.robot_server.core import RobotServerCore
+
+        core = build_core("robot_server", scenario, "lockstep")
+        assert isinstance(core, RobotServerCore)
+        self.core = core
+        self.now_ns = start_ns
+        core.start(start_ns)
+        self.rejected = 0
+        self.fed = 0
+        self.rules: dict[str, str] = {}
+
+    def _advance(self, until_ns: int) -> None:
+        # Bounded: the robot wakes at least once per control period.
+        for _ in range(10_000_000):
+            t = self.core.next_wakeup_ns()
+            if t is None or t > until_ns:
+                break
+            self.core.on_timer(t)
+
+    def feed(self, cmd: Any, at_ns: int) -> None:
+        from protocol import Topic
+
+        self.fed += 1
+        self.now_ns = max(self.now_ns, at_ns)
+        self._advance(self.now_ns)
+        before = self.core.reject_reasons.total()
+        self.core.on_message(Topic.COMMAND, cmd, self.now_ns)
+        self._note(before)
+
+    def finish(self, margin_ns: int) -> None:
+        before = self.core.reject_reasons.total()
+        self._advance(self.now_ns + margin_ns)
+        self._note(before)
+
+    def _note(self, before: int) -> None:
+        n = self.core.reject_reasons.total() - before
+        if n:
+            self.rejected += n
+            rule = self.core.last_rejection.split(":", 1)[0]
+            self.rules.setdefault(rule, self.core.last_rejection)
+
+
+#: What to do about each of the robot server's rules (PROTOCOL.md "Timing contract").
+_RULE_HINTS = {
+    "future": "stamp_ns is ahead of the rig's time: put the stamp_ns of the sample you "
+              "answer, not your own clock",
+    "stale": "stamp_ns is older than the last applied command's or than watchdog_ns: put "
+             "the stamp_ns of the sample you answer",
+    "out_of_order": "seq must count 0, 1, 2 ... per process",
+    "over_limit": "the twist is far above the robot's speed limits",
+    "malformed": "a field is out of its range (twist finite, accel_m_s2 >= 0, "
+                 "watchdog_ns > 0, ints)",
+}
 
 
 def check_controller(
@@ -272,8 +348,9 @@ def check_controller(
                 live = alive.wait_for(["controller"], timeout_s=2.0)
                 report.add(f"alive ({tag})", live,
                            f"liveliness token {liveliness_key(rig, 'controller')}"
-                           + ("" if live else " not declared (PROTOCOL.md: should)"),
-                           warning_only=True)
+                           + ("" if live else " not declared within 2 s (PROTOCOL.md "
+                              "'Transport': required in lockstep, where forcehil run waits "
+                              "for it and fails without it)"))
                 # A matched subscriber may still be completing its route set-up.
                 time.sleep(0.2)
                 return ok
@@ -289,6 +366,7 @@ def check_controller(
                         continue  # the dropped sample: seq and sample_ns jump
                     time.sleep(float(wall_gaps[i]))
                     sample_ns = (k0 + i) * period_ns
+                    # The stamp_of map below holds the same stamps.
                     msg = WrenchSample(seq=seq, stamp_ns=sample_ns + 1_000_000,
                                        source="ft_sensor", sample_ns=sample_ns,
                                        force_N=(0.0, 0.0, -forces[i]),
@@ -303,6 +381,12 @@ def check_controller(
                         answered[seq] = (got[0] - t_pub, got[1])
                 time.sleep(0.2)  # late or extra replies
                 items = replies.snapshot()
+                robot = _RobotValidation(s, k0 * period_ns)
+                stamp_of = {seq0 + i: (k0 + i) * period_ns + 1_000_000 for i in range(n_samples)}
+                for _, c, _ in items:
+                    if c is not None:
+                        robot.feed(c, stamp_of.get(c.in_reply_to, robot.now_ns))
+                robot.finish(2 * period_ns)
                 invalid = [e for _, c, e in items if c is None and e]
                 cmds = [c for _, c, _ in items if c is not None]
                 counts: dict[int, int] = {}
@@ -325,7 +409,8 @@ def check_controller(
                         invalid.append(f"tool speed {v:.3f} m/s above the robot's "
                                        f"{max_speed:g} m/s")
                         break
-                return _Pass(answered, missing, extra, invalid, bad_seq, sent)
+                return _Pass(answered, missing, extra, invalid, bad_seq, sent,
+                             robot.rejected, robot.fed, robot.rules)
 
             def judge_pass(tag: str, ps: _Pass) -> None:
                 n = len(ps.sent)
@@ -338,6 +423,14 @@ def check_controller(
                            and ps.bad_seq is None else "; ".join([*ps.invalid[:3],
                                                                    *([ps.bad_seq] if ps.bad_seq
                                                                      else [])]))
+                report.add(f"accepted by the robot server ({tag})", ps.rejected == 0,
+                           "the robot server's own checks (as in forcehil run) accept every "
+                           "command" if not ps.rejected else
+                           f"the robot server rejects {ps.rejected} of the {ps.commands} "
+                           "commands: " + "; ".join(
+                               f"rule {rule!r}: {example} ({_RULE_HINTS.get(rule, '')}; "
+                               "PROTOCOL.md 'Timing contract')"
+                               for rule, example in sorted(ps.rules.items())))
                 lat = [v[0] for v in ps.answered.values()]
                 if lat:
                     worst = max(lat)

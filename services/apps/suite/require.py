@@ -22,6 +22,9 @@ Examples: ``latency.sensor<=50ms:stable``, ``period.sensor<=20ms:peak<=20N``,
 
 The value of a ``<=``, ``>=`` or ``==`` selector is added to the sweep's grid,
 so a bound is always tested at its edge.
+
+``forcehil run --require PROPERTY`` takes the property part alone (one run has
+no sweep to select from): ``stable``, ``no_stops``, ``peak<=20N``.
 """
 
 from __future__ import annotations
@@ -42,7 +45,9 @@ __all__ = [
     "Requirement",
     "RequirementResult",
     "check_requirement",
+    "check_run_requirement",
     "parse_requirement",
+    "parse_run_requirement",
 ]
 
 #: The swept axes a selector can name, with their unit kind.
@@ -129,6 +134,39 @@ def _unit_factor(kind: str, unit: str, what: str, text: str) -> float:
     return table[unit]
 
 
+def _parse_property(text: str, prop: str, axis: str, op: str, value: float) -> Requirement:
+    prop = prop.strip()
+    if prop in BOOL_PROPERTIES:
+        return Requirement(text, axis, op, value, prop)
+    pm = _CMP.match(prop)
+    if pm and pm.group(1) in METRIC_PROPERTIES:
+        name, pop, pnum, punit = pm.groups()
+        kind = METRIC_PROPERTIES[name][1]
+        pval = float(pnum) * _unit_factor(kind, punit, name, text)
+        return Requirement(text, axis, op, value, name, pop, pval)
+    raise RequireError(
+        f"--require {text!r}: unknown property {prop!r} (one of {', '.join(BOOL_PROPERTIES)}, "
+        f"or METRIC<op>VALUE with METRIC in {', '.join(METRIC_PROPERTIES)}, e.g. peak<=20N)")
+
+
+#: The pseudo-axis of a one-run requirement.
+RUN_AXIS = "run"
+
+
+def parse_run_requirement(text: str) -> Requirement:
+    """A ``forcehil run --require`` spec: a property alone (``stable``, ``peak<=20N``)."""
+    if not isinstance(text, str) or ":" in text:
+        raise RequireError(f"--require {text!r}: a run takes a PROPERTY alone (e.g. 'stable', "
+                           "'no_stops', 'peak<=20N'); SWEEP.PARAM...:PROPERTY is for the suite")
+    return _parse_property(text, text, RUN_AXIS, "==", 0.0)
+
+
+def check_run_requirement(req: Requirement, verdict: Mapping[str, Any]) -> RequirementResult:
+    """Check a :func:`parse_run_requirement` spec on one run's verdict dict."""
+    ok, why = _property_holds(req, verdict)
+    return RequirementResult(req, ok, 1, () if ok else (why,))
+
+
 def parse_requirement(text: str) -> Requirement:
     """Parse one spec; raises :class:`RequireError` with what is wrong and what is allowed."""
     if not isinstance(text, str) or ":" not in text:
@@ -146,18 +184,7 @@ def parse_requirement(text: str) -> Requirement:
     value = float(num) * _unit_factor(AXES[axis], unit, axis, text)
     if not math.isfinite(value) or value < 0:
         raise RequireError(f"--require {text!r}: value {num} must be a finite number >= 0")
-    prop = prop.strip()
-    if prop in BOOL_PROPERTIES:
-        return Requirement(text, axis, op, value, prop)
-    pm = _CMP.match(prop)
-    if pm and pm.group(1) in METRIC_PROPERTIES:
-        name, pop, pnum, punit = pm.groups()
-        kind = METRIC_PROPERTIES[name][1]
-        pval = float(pnum) * _unit_factor(kind, punit, name, text)
-        return Requirement(text, axis, op, value, name, pop, pval)
-    raise RequireError(
-        f"--require {text!r}: unknown property {prop!r} (one of {', '.join(BOOL_PROPERTIES)}, "
-        f"or METRIC<op>VALUE with METRIC in {', '.join(METRIC_PROPERTIES)}, e.g. peak<=20N)")
+    return _parse_property(text, prop, axis, op, value)
 
 
 @dataclass(frozen=True)

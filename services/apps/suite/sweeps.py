@@ -36,6 +36,7 @@ __all__ = [
     "PointResult",
     "Runner",
     "axis_overrides",
+    "one_line",
     "run_point",
 ]
 
@@ -259,12 +260,10 @@ def run_point(
     keep_recording: bool = False,
 ) -> PointResult:
     """Run one scenario point and judge it (module-level so a process pool can call it)."""
-    from protocol import WrenchSample
-    from services.apps.suite.criterion import judge
+    from services.apps.verdict import judge_run
     from services.config.scenario import load_scenario
     from services.launch import RunFailed, run_scenario
-    from services.recorder.mcap_writer import read_recording
-    from services.recorder.metrics import pressing_force
+    from services.recorder.metrics import write_metrics
 
     s = load_scenario(scenario, list(overrides), duration_s=duration_s)
     out = Path(out_dir)
@@ -276,18 +275,27 @@ def run_point(
                            wall_s=time.monotonic() - t0, error=str(exc))
     wall = time.monotonic() - t0
     rec_path = out / "recording.mcap"
-    rec = read_recording(rec_path, types=[WrenchSample])
-    normal = m.get("normal_sensor") or (0.0, 0.0, 1.0)
-    t, f = pressing_force(rec, normal_sensor=normal, t0_ns=int(m.get("t0_ns") or 0))
-    v = judge(t, f, F_d=s.desired_force_N, steady_from_s=s.steady_from_s,
-              stops=m.get("stop_event_counts") or {}, settle_time_s=m.get("settle_time_s"),
-              criterion=criterion)
+    v, warnings = judge_run(s, out, m, criterion=criterion)
+    # The point's metrics.json says what its suite row says (as forcehil run's does).
+    write_metrics({**m, "verdict": v.to_dict(), "warnings": warnings}, out / "metrics.json")
     if not keep_recording:
         # A 60 s recording is ~6 MB; a full suite has ~100 of them. metrics.json and
         # force.png stay, and the point can be re-run from its overrides.
         rec_path.unlink(missing_ok=True)
-    metrics = {k: m.get(k) for k in _METRIC_KEYS}
+    metrics = {**{k: m.get(k) for k in _METRIC_KEYS}, "warnings": warnings}
     return PointResult(tuple(overrides), str(out), v.to_dict(), metrics, wall)
+
+
+def one_line(error: str) -> str:
+    """A run's error in one line: a first line that introduces a quoted output
+    ("...: <log tail>") gets the output's last line, not a dangling colon."""
+    lines = [ln.strip() for ln in error.splitlines() if ln.strip()]
+    if not lines:
+        return "(no message)"
+    first = lines[0]
+    if first.endswith(":"):
+        first = first[:-1] + (f" (last output: {lines[-1]})" if len(lines) > 1 else "")
+    return first
 
 
 def _slug(label: str) -> str:
@@ -452,7 +460,7 @@ class Runner:
 
     def _report(self, label: str, r: PointResult) -> None:
         if r.error is not None:
-            what = f"run failed: {r.error.splitlines()[0] if r.error else ''}"
+            what = f"run failed: {one_line(r.error)}"
         else:
             std = r.metrics.get("std_force_N")
             what = ("stable" if r.stable else "UNSTABLE") + (
