@@ -148,9 +148,14 @@ def build_parser() -> argparse.ArgumentParser:
         description="Sweep sensor period, link latency, jitter, loss and robot "
         "period in lockstep; find critical latency and period.",
     )
-    p.add_argument("--controller", metavar="CMD")
-    p.add_argument("--scenario", default="default")
-    p.add_argument("--out", default="out/suite")
+    p.add_argument("--controller", metavar="CMD",
+                   help="the controller to test: a command speaking PROTOCOL.md (run in "
+                   "lockstep); default: the scenario's built-in law")
+    p.add_argument("--scenario", default="default",
+                   help="scenario file, or a name in configs/scenarios/ (default: default)")
+    p.add_argument("--out", default="out/suite", metavar="DIR",
+                   help="where suite.md, suite.json, latency.png, stability_map.png and "
+                   "runs/ go (default: out/suite)")
     p.add_argument(
         "--require",
         action="append",

@@ -34,8 +34,9 @@ def test_failed_baseline_aborts_before_any_bisection(tmp_path: Path) -> None:
     assert len(calls) <= n_sweeps + len(QUICK_GRID.map_periods_ms) * len(
         QUICK_GRID.map_latencies_ms)
     # The plan is said up front, and the count is out of it.
-    assert lines[0].startswith("14 runs planned")
-    assert lines[1].startswith("[1/14] baseline: run failed: controller exited")
+    assert lines[0].startswith("15 runs planned")
+    assert lines[1].startswith("[1/15] baseline: run failed: controller exited")
+    assert ":," not in lines[1]  # the error's first line ended with a colon (issue 28)
 
 
 @pytest.mark.integration

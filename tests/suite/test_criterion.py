@@ -93,3 +93,19 @@ def test_criterion_validation() -> None:
         StabilityCriterion(contact_on_factor=0.1, contact_off_factor=0.2)
     with pytest.raises(ValueError, match="peak_factor"):
         StabilityCriterion(peak_factor=0)
+
+
+def test_a_decaying_ring_in_a_short_window_is_told_from_a_sustained_one() -> None:
+    """Issue 28: the same amplitude failure, once a transient the window is too short
+    for, once a cycle that never ends; the verdict says which."""
+    ring = np.where(T < 2, 0.0, F_D + 8.0 * np.exp(-(T - 2) / 12) * np.sin(2 * np.pi * T / 5))
+    v = judge(T, ring + _noise(), F_d=F_D, steady_from_s=8)
+    assert not v.stable and v.oscillation == "decaying"
+    assert any("not settled within the window" in r for r in v.reasons), v.reasons
+    # The same ring, run long enough: stable.
+    assert judge(T, ring + _noise(), F_d=F_D, steady_from_s=50).stable
+    steady = np.where(T < 2, 0.0, F_D + 4.0 * np.sin(2 * np.pi * T / 5))
+    w = judge(T, steady + _noise(), F_d=F_D, steady_from_s=12)
+    assert not w.stable and w.oscillation == "sustained"
+    assert any("diverging or bouncing" in r for r in w.reasons), w.reasons
+    assert judge(T, _settling(), F_d=F_D, steady_from_s=40).oscillation is None

@@ -42,9 +42,9 @@ def test_count_is_said_up_front_and_grows_only_with_a_note(tmp_path: Path) -> No
     lines: list[str] = []
     runner = Runner("default", tmp_path, run_fn=fake_run, progress=lines.append)
     r = run_suite(runner, QUICK_GRID)
-    assert lines[0].startswith("14 runs planned")
+    assert lines[0].startswith("15 runs planned")
     runs = [ln for ln in lines if ln.startswith("[")]
-    total = 14
+    total = 15
     for i, ln in enumerate(runs, 1):
         m = re.match(r"\[(\d+)/(\d+)\] ", ln)
         assert m, ln
@@ -57,7 +57,7 @@ def test_count_is_said_up_front_and_grows_only_with_a_note(tmp_path: Path) -> No
             total = shown
         else:
             assert note is None, ln
-    assert total > 14 and int(re.match(r"\[(\d+)/", runs[-1]).group(1)) == total  # type: ignore[union-attr]
+    assert total > 15 and int(re.match(r"\[(\d+)/", runs[-1]).group(1)) == total  # type: ignore[union-attr]
     assert r.runs == total and not r.partial
 
     cp, cl = r.critical_period, r.critical_latency
@@ -88,12 +88,12 @@ def test_interrupt_gives_a_partial_result_of_what_finished(tmp_path: Path) -> No
         run_suite(runner, QUICK_GRID)
     assert isinstance(info.value, KeyboardInterrupt)  # stops children like Ctrl-C does
     p = info.value.partial
-    assert p.partial and p.baseline is not None and p.finished_runs == 14
+    assert p.partial and p.baseline is not None and p.finished_runs == 15
     assert sum(len(v) for v in p.sweeps.values()) > 0 and p.requirements == []
     paths = write_report(p, tmp_path)
     assert "PARTIAL: the suite was interrupted" in paths["md"].read_text()
     d = json.loads(paths["json"].read_text())
-    assert d["partial"] is True and d["passed"] is None and d["finished_runs"] == 14
+    assert d["partial"] is True and d["passed"] is None and d["finished_runs"] == 15
 
 
 def test_progress_eta_and_printer() -> None:

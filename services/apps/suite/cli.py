@@ -36,7 +36,7 @@ def default_runtime(controller_cmd: str | None) -> str:
 def suite_command(args: argparse.Namespace) -> int:
     from services.apps.cluster import cluster_address
     from services.apps.progress import LinePrinter
-    from services.apps.suite.report import write_report
+    from services.apps.suite.report import CRITICAL_NAME, CRITICAL_WHAT, write_report
     from services.apps.suite.suite import SuiteAborted, SuiteInterrupted, run_suite
     from services.apps.suite.sweeps import FULL_GRID, QUICK_GRID, Runner
     from services.config import ConfigError
@@ -86,15 +86,14 @@ def suite_command(args: argparse.Namespace) -> int:
         return EXIT_FAILED
     printer.close()
     paths = write_report(result, out)
-    cl, cp = result.critical_latency, result.critical_period
-    print(f"critical sensor-link latency: "
-          f"{cl.stated('ms', 'sensor-link latencies') if cl else '-'}; "
-          f"critical sensor period: {cp.stated('ms', 'sensor periods') if cp else '-'}; "
-          f"{result.runs} runs")
+    print("; ".join([*(f"{CRITICAL_NAME[a]}: {b.stated('ms', CRITICAL_WHAT[CRITICAL_NAME[a]])}"
+                       for a, b in result.critical.items()), f"{result.runs} runs"]))
     for q in result.requirements:
         print(f"{'PASS' if q.passed else 'FAIL'} {q.requirement.text}")
         for f in q.failures:
             print(f"    {f}")
+    for w in result.info.get("warnings", ()):
+        print(f"forcehil suite: WARNING: {w}", file=sys.stderr)
     print(f"wrote {paths['md']}, {paths['json']}")
     return 0 if result.passed else EXIT_FAILED
 

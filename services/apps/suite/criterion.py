@@ -20,6 +20,12 @@ defaults are in :class:`StabilityCriterion` and ``docs/suite.md``):
    and ``std <= std_factor * F_d``, with at least ``min_steady_samples``
    samples (a controller that never reaches the surface has none above 0).
 
+An amplitude over the limit is told apart (``Verdict.oscillation``): *decaying*
+when the second half of the steady window swings less than
+``decay_ratio`` x the first half's (a transient the window was too short for: not
+settled within the window, a longer ``--duration`` may settle it), else
+*sustained* (the loop is diverging or bouncing).
+
 Watchdog stops are reported but do not make a run unstable by themselves: they
 are the robot's reaction to a command stream that stalls (e.g. under burst loss),
 and a user can require their absence with the ``no_stops`` property.
@@ -55,6 +61,7 @@ class StabilityCriterion:
     mean_tol_factor: float = 0.05
     std_factor: float = 0.15
     min_steady_samples: int = 10
+    decay_ratio: float = 0.7
     fail_stops: tuple[str, ...] = ("protective_stop", "run_failed")
 
     def __post_init__(self) -> None:
@@ -84,6 +91,7 @@ class Verdict:
     peak_force_N: whole-run maximum. amplitude_N: steady-window half spread (P1-P99).
     contact_losses: times contact was lost after the first contact.
     n_steady: samples in the steady window. F_d_N: the desired force.
+    oscillation: see the module doc.
     settle_time_s: from the run's metrics (0.5 N band), None if never.
     stops: counts of stop events by kind.
     """
@@ -104,6 +112,9 @@ class Verdict:
     F_d_N: float
     settle_time_s: float | None = None
     stops: Mapping[str, int] = field(default_factory=dict)
+    #: Of an amplitude over the limit: "decaying" (not settled within the window) or
+    #: "sustained" (diverging or bouncing); None when the amplitude is within it.
+    oscillation: str | None = None
 
     @property
     def mean_error_N(self) -> float | None:
@@ -141,6 +152,18 @@ def contact_losses(f: np.ndarray, on_N: float, off_N: float) -> int:
 
 def _finite(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _half_spread(x: np.ndarray) -> float:
+    return float(np.percentile(x, 99) - np.percentile(x, 1)) / 2.0 if len(x) >= 2 else 0.0
+
+
+def _oscillation(steady: np.ndarray, decay_ratio: float) -> tuple[str, str]:
+    """("decaying" | "sustained", a note with the two halves' amplitudes)."""
+    half = len(steady) // 2
+    a1, a2 = _half_spread(steady[:half]), _half_spread(steady[half:])
+    kind = "decaying" if a2 < decay_ratio * a1 else "sustained"
+    return kind, f"amplitude {a1:.2f} N in the window's first half, {a2:.2f} N in its second"
 
 
 def judge(
@@ -192,9 +215,14 @@ def judge(
         amp is not None and amp > c.amplitude_factor * F_d)
     if losses >= c.max_contact_losses:
         reasons.append(f"contact lost {losses} times after first contact (bouncing)")
+    oscillation = None
     if amp is not None and amp > c.amplitude_factor * F_d:
+        oscillation, halves = _oscillation(steady, c.decay_ratio)
+        what = ("decaying: not settled within the window (a longer run may settle)"
+                if oscillation == "decaying" else "sustained: diverging or bouncing")
         reasons.append(f"steady oscillation amplitude {amp:.2f} N > "
-                       f"{c.amplitude_factor:g} x F_d = {c.amplitude_factor * F_d:.2f} N")
+                       f"{c.amplitude_factor:g} x F_d = {c.amplitude_factor * F_d:.2f} N, "
+                       f"{what} ({halves})")
 
     settled = True
     if n_steady < c.min_steady_samples:
@@ -228,4 +256,5 @@ def judge(
         F_d_N=F_d,
         settle_time_s=settle_time_s,
         stops=stops,
+        oscillation=oscillation,
     )

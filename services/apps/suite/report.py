@@ -1,7 +1,9 @@
 """The suite's outputs: ``suite.json`` (everything), ``suite.md`` (for people), two plots.
 
 Plots: ``latency.png`` — force deviation against sensor-link latency (whole-run
-peak minus F_d, steady |mean - F_d| and steady std; unstable points marked);
+peak minus F_d, steady |mean - F_d| and steady std; unstable points marked), with
+every bisection probe of the sensor link on it, and a second panel with the
+command-link and total-loop probes;
 ``stability_map.png`` — sensor period x sensor-link latency, stable / unstable
 cells annotated with the peak force.
 """
@@ -21,10 +23,14 @@ from services.apps.suite.sweeps import AXIS_SPECS, PointResult
 __all__ = ["plot_latency", "plot_stability_map", "suite_to_dict", "write_report"]
 
 
-def _bisect_dict(b: BisectResult | None) -> dict[str, Any] | None:
+def _bisect_dict(b: BisectResult | None,
+                 points: list[tuple[float, PointResult]] | None = None) -> dict[str, Any] | None:
     if b is None:
         return None
-    return {"lo": b.lo, "hi": b.hi, "resolution": b.resolution, "stable_side": b.stable_side,
+    return {"probe_points": [{"value": x, "stable": p.stable,
+                              "reasons": list(p.verdict.get("reasons", ())),
+                              "out_dir": p.out_dir} for x, p in points or ()],
+            "lo": b.lo, "hi": b.hi, "resolution": b.resolution, "stable_side": b.stable_side,
             "boundaries": [{"stable_at": x.stable_at, "unstable_at": x.unstable_at,
                             "estimate": x.estimate, "stable_above": x.stable_above}
                            for x in b.boundaries],
@@ -58,8 +64,12 @@ def suite_to_dict(r: SuiteResult, criterion: StabilityCriterion = DEFAULT_CRITER
                    for a, pts in r.sweeps.items()},
         "stability_map": [{"period_ms": p, "latency_ms": lat, **pt.to_dict()}
                           for (p, lat), pt in sorted(r.stability_map.items())],
-        "critical_latency_ms": _bisect_dict(r.critical_latency),
-        "critical_sensor_period_ms": _bisect_dict(r.critical_period),
+        "critical_latency_ms": _bisect_dict(r.critical_latency,
+                                            r.probe_points.get("latency.sensor")),
+        "critical_sensor_period_ms": _bisect_dict(r.critical_period,
+                                                  r.probe_points.get("period.sensor")),
+        "bisections": {a: _bisect_dict(b, r.probe_points.get(a)) for a, b in r.critical.items()},
+        "warnings": list(r.info.get("warnings", ())),
         "requirements": [q.to_dict() for q in r.requirements],
     }
     return _clean(d)  # type: ignore[no-any-return]
@@ -85,7 +95,14 @@ _HEAD = ("| value | verdict | mean N | std N | max N | peak N | settle s | stops
 
 #: How the critical values name their parameter (plural, for "stable for ... >= ~12 ms").
 CRITICAL_WHAT = {"critical sensor-link latency": "sensor-link latencies",
+                 "critical command-link latency": "command-link latencies",
+                 "critical total loop latency": "total loop latencies",
                  "critical sensor period": "sensor periods"}
+#: The critical value's name of each bisected axis, in report order.
+CRITICAL_NAME = {"latency.sensor": "critical sensor-link latency",
+                 "latency.command": "critical command-link latency",
+                 "latency.loop": "critical total loop latency",
+                 "period.sensor": "critical sensor period"}
 
 
 def _crit_line(name: str, b: BisectResult | None, unit: str) -> str:
@@ -96,6 +113,13 @@ def _crit_line(name: str, b: BisectResult | None, unit: str) -> str:
             f"sweep points and bisection over [{b.lo:g}, {b.hi:g}] {unit}, "
             f"resolution {b.resolution:g} {unit}, {len(b.probes)} points probed (sweep points "
             f"included){conv}")
+
+
+def _warning_lines(r: SuiteResult) -> list[str]:
+    warnings = list(r.info.get("warnings", ()))
+    if not warnings:
+        return []
+    return ["## Warnings", "", *[f"- **{w}**" for w in warnings], ""]
 
 
 def suite_markdown(r: SuiteResult, criterion: StabilityCriterion = DEFAULT_CRITERION) -> str:
@@ -124,10 +148,11 @@ def suite_markdown(r: SuiteResult, criterion: StabilityCriterion = DEFAULT_CRITE
         f"{c.amplitude_factor:g} F_d, |mean - F_d| <= {c.mean_tol_factor:g} F_d, std <= "
         f"{c.std_factor:g} F_d (docs/suite.md).",
         "",
+        *_warning_lines(r),
         "## Critical values",
         "",
-        _crit_line("critical sensor-link latency", r.critical_latency, "ms"),
-        _crit_line("critical sensor period", r.critical_period, "ms"),
+        *[_crit_line(name, r.critical.get(axis), "ms") for axis, name in CRITICAL_NAME.items()
+          if axis in r.critical or axis in ("latency.sensor", "period.sensor")],
         "",
     ]
     if r.requirements:
@@ -145,6 +170,15 @@ def suite_markdown(r: SuiteResult, criterion: StabilityCriterion = DEFAULT_CRITE
         lines += [f"## {axis} ({spec.what}, {spec.unit})", "", _HEAD]
         lines += [_row(f"{x:g} {spec.unit}", p) for x, p in pts]
         lines.append("")
+    for axis, name in CRITICAL_NAME.items():
+        probes = r.probe_points.get(axis)
+        if probes:
+            unit = AXIS_SPECS[axis].unit
+            lines += [f"## Bisection probes: {axis} ({name})", "",
+                      "Every value the bisection probed (the sweep's points included), "
+                      "each with its verdict and, if unstable, why.", "", _HEAD]
+            lines += [_row(f"{x:g} {unit}", p) for x, p in probes]
+            lines.append("")
     if r.stability_map:
         periods = sorted({p for p, _ in r.stability_map})
         lats = sorted({lat for _, lat in r.stability_map})
@@ -162,15 +196,38 @@ def suite_markdown(r: SuiteResult, criterion: StabilityCriterion = DEFAULT_CRITE
                     cells.append(f"ok {pk}" if pt.stable else f"**X** {pk}")
             lines.append(f"| {p:g} ms | " + " | ".join(cells) + " |")
         lines += ["", "![stability map](stability_map.png)", ""]
-    if "latency.sensor" in r.sweeps:
-        lines += ["![force deviation vs latency](latency.png)", ""]
+    if "latency.sensor" in r.sweeps or r.probe_points.get("latency.sensor"):
+        lines += ["![force deviation vs latency, every probe](latency.png)", ""]
     return "\n".join(lines)
 
 
+def _deviation(p: PointResult, F_d: float) -> float:
+    """Whole-run peak minus F_d of a point (-F_d when the run has no peak: failed)."""
+    pk = p.verdict.get("peak_force_N")
+    return (float(pk) if pk is not None else 0.0) - F_d
+
+
+def _plot_probes(ax: Any, pts: list[tuple[float, PointResult]], F_d: float, color: str,
+                 label: str) -> None:
+    """Every bisection probe: a filled dot if stable, a cross if not."""
+    ok = [(x, _deviation(p, F_d)) for x, p in pts if p.stable]
+    bad = [(x, _deviation(p, F_d)) for x, p in pts if not p.stable]
+    if ok:
+        ax.plot([a for a, _ in ok], [b for _, b in ok], "o", color=color, mfc="none", ms=8,
+                label=f"{label} probes: stable")
+    if bad:
+        ax.plot([a for a, _ in bad], [b for _, b in bad], "x", color=color, ms=9, mew=2,
+                label=f"{label} probes: unstable")
+
+
 def plot_latency(r: SuiteResult, path: Path) -> Path | None:
-    """Force deviation against sensor-link latency."""
+    """Force deviation against sensor-link latency, every bisection probe marked; a
+    second panel for the command-link and total-loop bisections when they ran."""
     pts = r.sweeps.get("latency.sensor")
-    if not pts:
+    probes = r.probe_points.get("latency.sensor", [])
+    others = {a: r.probe_points[a] for a in ("latency.command", "latency.loop")
+              if r.probe_points.get(a)}
+    if not pts and not probes:
         return None
     import matplotlib
 
@@ -178,33 +235,53 @@ def plot_latency(r: SuiteResult, path: Path) -> Path | None:
     import matplotlib.pyplot as plt
 
     F_d = float(r.info.get("F_d_N") or 1.0)
-    xs = [x for x, _ in pts]
+    fig, axes = plt.subplots(2 if others else 1, 1, figsize=(8, 7.5 if others else 4.5),
+                             squeeze=False)
+    ax = axes[0][0]
+    if pts:
+        xs = [x for x, _ in pts]
 
-    def series(key: str, f: Any) -> list[float]:
-        out = []
-        for _, p in pts:
-            v = p.verdict.get(key)
-            out.append(float("nan") if v is None else f(float(v)))
-        return out
+        def series(key: str, f: Any) -> list[float]:
+            out = []
+            for _, p in pts:
+                v = p.verdict.get(key)
+                out.append(float("nan") if v is None else f(float(v)))
+            return out
 
-    fig, ax = plt.subplots(figsize=(7, 4))
-    ax.plot(xs, series("peak_force_N", lambda v: v - F_d), "o-", label="peak - F_d")
-    ax.plot(xs, series("mean_force_N", lambda v: abs(v - F_d)), "s-", label="|steady mean - F_d|")
-    ax.plot(xs, series("std_force_N", lambda v: v), "^-", label="steady std")
-    bad = [(x, (p.verdict.get("peak_force_N") or F_d) - F_d) for x, p in pts if not p.stable]
-    if bad:
-        ax.plot([b[0] for b in bad], [b[1] for b in bad], "rx", ms=12, mew=2, label="unstable")
+        ax.plot(xs, series("peak_force_N", lambda v: v - F_d), "o-", label="peak - F_d")
+        ax.plot(xs, series("mean_force_N", lambda v: abs(v - F_d)), "s-",
+                label="|steady mean - F_d|")
+        ax.plot(xs, series("std_force_N", lambda v: v), "^-", label="steady std")
+        bad = [(x, _deviation(p, F_d)) for x, p in pts if not p.stable]
+        if bad:
+            ax.plot([b[0] for b in bad], [b[1] for b in bad], "rx", ms=12, mew=2,
+                    label="sweep: unstable")
+    _plot_probes(ax, probes, F_d, "k", "bisection (peak - F_d)")
     if r.critical_latency is not None:
         for bd in r.critical_latency.boundaries:
             side = "above" if bd.stable_above else "below"
             ax.axvline(bd.estimate, color="r", ls="--", lw=1,
                        label=f"boundary ~{bd.estimate:.3g} ms (stable {side})")
-    ax.set_xscale("log")
     ax.set_xlabel("sensor-link latency (ms)")
-    ax.set_ylabel("force deviation (N)")
-    ax.set_title(f"{r.scenario}: force deviation vs latency")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.set_title(f"{r.scenario}: force deviation vs sensor-link latency")
+    panels = [ax]
+    if others:
+        ax2 = axes[1][0]
+        for (axis, pp), color in zip(others.items(), ("tab:purple", "tab:green"), strict=False):
+            _plot_probes(ax2, pp, F_d, color, axis)
+            b = r.critical.get(axis)
+            for bd in b.boundaries if b is not None else ():
+                ax2.axvline(bd.estimate, color=color, ls="--", lw=1,
+                            label=f"{axis} boundary ~{bd.estimate:.3g} ms")
+        ax2.set_xlabel("latency (ms)")
+        ax2.set_title("command-link and total loop latency: bisection probes (peak - F_d)")
+        panels.append(ax2)
+    for a in panels:
+        a.set_xscale("log")
+        a.set_ylabel("force deviation (N)")
+        a.grid(True, which="both", alpha=0.3)
+        # Outside the axes: a legend never covers a point.
+        a.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

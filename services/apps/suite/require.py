@@ -8,6 +8,7 @@ Grammar (whitespace around tokens is ignored)::
     op        := "<=" | "<" | ">=" | ">" | "=="
 
 ``sweep.param`` names one swept axis (:data:`AXES`), e.g. ``latency.sensor``,
+``latency.loop`` (sensor + command link, half each),
 ``period.sensor``, ``jitter.normal``, ``loss.burst``. The selector picks every
 point of that sweep whose value satisfies the comparison; the property must hold
 at all of them. Units: ``ms`` or ``s`` for times (latency, period, jitter),
@@ -55,6 +56,7 @@ AXES: dict[str, str] = {
     "latency.sensor": "time",
     "latency.command": "time",
     "latency.state": "time",
+    "latency.loop": "time",
     "period.sensor": "time",
     "period.robot": "time",
     "jitter.uniform": "time",

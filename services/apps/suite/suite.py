@@ -1,10 +1,12 @@
-"""Running the suite: sweeps, the stability map, two bisections, the requirements.
+"""Running the suite: sweeps, the stability map, the bisections, the requirements.
 
 Order: every grid point is submitted at once (the runner runs ``jobs`` at a
-time and each distinct resolved scenario once), then the critical sensor-link
-latency and the critical sensor period are bisected concurrently, then the
-``--require`` specs are checked against the sweep points (their bound values
-were added to the grids, so each bound is tested at its edge).
+time and each distinct resolved scenario once), then the critical values are
+bisected concurrently: the sensor-link latency and the sensor period always, the
+command-link latency and the total loop latency (:data:`BISECTED`) when the grid
+sweeps them; then the ``--require`` specs are checked against the sweep points
+(their bound values were added to the grids, so each bound is tested at its edge).
+Every bisection probe is kept with its verdict (:attr:`SuiteResult.probe_points`).
 """
 
 from __future__ import annotations
@@ -20,7 +22,14 @@ from services.apps.suite.bisect import BisectResult, bisect_critical
 from services.apps.suite.require import Requirement, RequirementResult, check_requirement
 from services.apps.suite.sweeps import AXIS_SPECS, Grid, PointResult, Runner, axis_overrides
 
-__all__ = ["SuiteAborted", "SuiteInterrupted", "SuiteResult", "run_suite"]
+__all__ = ["ALWAYS_BISECTED", "BISECTED", "SuiteAborted", "SuiteInterrupted", "SuiteResult",
+           "duration_warnings", "run_suite"]
+
+#: Axes bisected in every suite.
+ALWAYS_BISECTED: tuple[str, ...] = ("latency.sensor", "period.sensor")
+#: Every axis a suite may bisect (the others when the grid sweeps them).
+BISECTED: tuple[str, ...] = ("latency.sensor", "latency.command", "latency.loop",
+                             "period.sensor")
 
 
 @dataclass
@@ -30,6 +39,9 @@ class SuiteResult:
     sweeps: axis -> [(value, point)] in grid order (baseline = the scenario as is).
     stability_map: (period_ms, latency_ms) -> point.
     critical_latency / critical_period: the bisections (None when not run).
+    critical: every bisection by axis (those two included).
+    probe_points: per bisected axis, every probe (sweep seeds and bisection runs) with
+        its point, in value order.
     requirements: one result per ``--require`` spec.
     """
 
@@ -42,6 +54,8 @@ class SuiteResult:
     stability_map: dict[tuple[float, float], PointResult] = field(default_factory=dict)
     critical_latency: BisectResult | None = None
     critical_period: BisectResult | None = None
+    critical: dict[str, BisectResult] = field(default_factory=dict)
+    probe_points: dict[str, list[tuple[float, PointResult]]] = field(default_factory=dict)
     requirements: list[RequirementResult] = field(default_factory=list)
     runs: int = 0
     wall_s: float = 0.0
@@ -56,16 +70,23 @@ class SuiteResult:
 
 
 def _bisect(runner: Runner, axis: str, lo: float, hi: float, resolution: float,
-            max_iter: int, seeds: Sequence[float] = ()) -> BisectResult:
+            max_iter: int, seeds: Sequence[float] = (),
+            probes: list[tuple[float, PointResult]] | None = None) -> BisectResult:
     """Bisect ``axis`` over [lo, hi]; ``seeds`` (the sweep's points: already run, so
-    free) let the scan find a boundary in either direction, or a stable band."""
+    free) let the scan find a boundary in either direction, or a stable band.
+    ``probes`` receives every probe's point."""
     def ok(x: float) -> bool:
-        return runner.run(f"bisect_{axis}={x:g}",
-                          axis_overrides(axis, x, step_ms=runner.step_ms),
-                          why="bisection run").stable
+        p = runner.run(f"bisect_{axis}={x:g}",
+                       axis_overrides(axis, x, step_ms=runner.step_ms),
+                       why="bisection run")
+        if probes is not None:
+            probes.append((x, p))
+        return p.stable
 
+    # The loop latency is split over two links, each snapped to the step.
+    quantum = runner.step_ms * (2 if axis == "latency.loop" else 1)
     return bisect_critical(ok, lo, hi, resolution=resolution, max_iter=max_iter,
-                           quantum=runner.step_ms, geometric=True, seeds=seeds)
+                           quantum=quantum, geometric=True, seeds=seeds)
 
 
 class SuiteAborted(RuntimeError):
@@ -92,6 +113,7 @@ class _Plan:
     sweeps: dict[str, list[tuple[float, Future[PointResult]]]] = field(default_factory=dict)
     map: dict[tuple[float, float], Future[PointResult]] = field(default_factory=dict)
     crit: dict[str, BisectResult] = field(default_factory=dict)
+    probes: dict[str, list[tuple[float, PointResult]]] = field(default_factory=dict)
 
 
 def _planned_overrides(grid: Grid, axes: Sequence[str], stability_map: bool, step: float
@@ -109,6 +131,30 @@ def _planned_overrides(grid: Grid, axes: Sequence[str], stability_map: bool, ste
                 out.append((f"map_p{p:g}_l{lat:g}",
                             [*axis_overrides("period.sensor", p, step_ms=step),
                              *axis_overrides("latency.sensor", lat, step_ms=step)]))
+    return out
+
+
+def duration_warnings(runner: Runner, baseline: PointResult | None) -> list[str]:
+    """Why the verdicts may measure a transient: a ``--duration`` shorter than the
+    scenario's, and a baseline that had not settled when its steady window began."""
+    from services.config.scenario import load_scenario
+
+    out: list[str] = []
+    b = runner.base
+    own = load_scenario(runner.scenario, list(runner.base_overrides)).duration_s
+    if runner.duration_s is not None and runner.duration_s < own:
+        out.append(f"--duration {runner.duration_s:g} s is shorter than the scenario's "
+                   f"{own:g} s (steady window t >= {b.steady_from_s:g} s): a decaying "
+                   "oscillation not yet settled in it reads UNSTABLE, so the critical values "
+                   "depend on --duration")
+    if baseline is not None and baseline.error is None:
+        v = baseline.verdict
+        settle = v.get("settle_time_s")
+        if v.get("oscillation") == "decaying" or settle is None or settle > b.steady_from_s:
+            when = "never settled" if settle is None else f"settled at t = {settle:.1f} s"
+            out.append(f"the baseline {when}, after its steady window began (t >= "
+                       f"{b.steady_from_s:g} s): its settling needs a longer run than "
+                       f"{b.duration_s:g} s, and the verdicts judge the transient")
     return out
 
 
@@ -132,6 +178,8 @@ def _collect(plan: _Plan, requirements: Sequence[Requirement], t0: float, *,
         stability_map={k: p for k, f in plan.map.items() if (p := get(f)) is not None},
         critical_latency=plan.crit.get("latency.sensor"),
         critical_period=plan.crit.get("period.sensor"),
+        critical={a: plan.crit[a] for a in BISECTED if a in plan.crit},
+        probe_points={a: _unique_sorted(pts) for a, pts in plan.probes.items()},
         partial=partial,
     )
     if not partial:  # a partial suite has not run every point a requirement covers
@@ -148,21 +196,31 @@ def _collect(plan: _Plan, requirements: Sequence[Requirement], t0: float, *,
         "robot_period_ms": b.robot.server.period_ms, "F_d_N": b.desired_force_N,
         "duration_s": b.duration_s, "steady_from_s": b.steady_from_s, "seed": b.seed,
         "base_overrides": list(runner.base_overrides),
+        "warnings": duration_warnings(runner, result.baseline),
     }
     return result
 
 
-def _bisect_both(plan: _Plan) -> None:
-    """The two bisections, concurrently (each waits on its own runs)."""
+def _unique_sorted(pts: Sequence[tuple[float, PointResult]]) -> list[tuple[float, PointResult]]:
+    """One point per probed value (a value probed twice ran once), in value order."""
+    return sorted({x: p for x, p in pts}.items(), key=lambda xp: xp[0])
+
+
+def _bisect_all(plan: _Plan) -> None:
+    """The bisections (module doc), concurrently (each waits on its own runs)."""
     runner, grid = plan.runner, plan.grid
-    jobs = [("latency.sensor", *grid.latency_range_ms, grid.latency_resolution_ms),
-            ("period.sensor", *grid.period_range_ms, grid.period_resolution_ms)]
+    jobs: list[tuple[str, float, float, float]] = [
+        (a, *grid.latency_range_ms, grid.latency_resolution_ms)
+            for a in ("latency.sensor", "latency.command", "latency.loop")
+            if a in ALWAYS_BISECTED or a in plan.sweeps]
+    jobs.append(("period.sensor", *grid.period_range_ms, grid.period_resolution_ms))
     errors: list[BaseException] = []
 
     def work(axis: str, lo: float, hi: float, res: float) -> None:
         try:
             plan.crit[axis] = _bisect(runner, axis, lo, hi, res, grid.max_bisect_iter,
-                                      grid.sweeps.get(axis, ()))
+                                      grid.sweeps.get(axis, ()),
+                                      plan.probes.setdefault(axis, []))
         except BaseException as exc:  # re-raised in the caller's thread
             errors.append(exc)
 
@@ -203,7 +261,7 @@ def run_suite(
     planned = _planned_overrides(grid, chosen, stability_map, runner.step_ms)
     n = runner.plan([ov for _, ov in planned])
     runner.note(f"{n} runs planned" + (
-        f"; the two bisections add what the grid has not run (up to {grid.max_bisect_iter} "
+        f"; the bisections add what the grid has not run (up to {grid.max_bisect_iter} "
         "per boundary, plus the range ends)" if bisect else ""))
     futs = [runner.submit(label, ov) for label, ov in planned]
     plan = _Plan(runner, grid, futs[0])
@@ -223,8 +281,10 @@ def run_suite(
         base = plan.base.result()
         if base.error is not None:
             raise SuiteAborted(f"the baseline run failed, so the suite stopped: {base.error}")
+        for w in duration_warnings(runner, base):
+            runner.note(f"warning: {w}")
         if bisect:
-            _bisect_both(plan)
+            _bisect_all(plan)
         for f in futs:
             f.result()
     except KeyboardInterrupt as exc:

@@ -59,6 +59,8 @@ AXIS_SPECS: dict[str, AxisSpec] = {
     "latency.command": AxisSpec("latency.command", "ms",
                                 "transport delay, controller -> robot_server"),
     "latency.state": AxisSpec("latency.state", "ms", "transport delay, robot_server -> controller"),
+    "latency.loop": AxisSpec("latency.loop", "ms",
+                             "total loop latency: sensor link + command link, half each"),
     "period.sensor": AxisSpec("period.sensor", "ms", "F/T sensor sample period"),
     "period.robot": AxisSpec("period.robot", "ms", "robot server control period"),
     "jitter.uniform": AxisSpec("jitter.uniform", "ms",
@@ -88,6 +90,10 @@ def axis_overrides(axis: str, x: float, *, step_ms: float = 1.0) -> list[str]:
         raise ValueError(f"unknown axis {axis!r} (known: {', '.join(AXIS_SPECS)})")
     if not (math.isfinite(x) and x >= 0):
         raise ValueError(f"{axis}: value {x!r} must be a finite number >= 0")
+    if sweep == "latency" and param == "loop":
+        # Half on each link of the loop, each at least one step (so at least 2 steps).
+        half = _fmt(max(x / 2.0, step_ms))
+        return [f"links.sensor.delay_ms={half}", f"links.command.delay_ms={half}"]
     if sweep == "latency":
         return [f"links.{param}.delay_ms={_fmt(max(x, step_ms))}"]
     if sweep == "period":
@@ -159,6 +165,7 @@ FULL_GRID = Grid(
         "latency.sensor": (1, 5, 10, 20, 50, 100, 200, 500),
         "latency.command": (1, 10, 50, 100, 200, 500),
         "latency.state": (1, 50, 200, 500),
+        "latency.loop": (2, 20, 100, 200, 500),
         "period.sensor": (1, 2, 4, 8, 16, 25, 50, 100, 200),
         "period.robot": (1, 2, 4, 8, 16, 32),
         "jitter.uniform": (5, 20, 50),
@@ -176,6 +183,7 @@ QUICK_GRID = Grid(
         "latency.sensor": (1, 50, 200),
         "latency.command": (100,),
         "latency.state": (200,),
+        "latency.loop": (100,),
         "period.sensor": (4, 50, 200),
         "period.robot": (8,),
         "jitter.uniform": (20,),
