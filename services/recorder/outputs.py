@@ -195,13 +195,19 @@ def write_outputs(
     wall_s: float | None = None,
     recorder_invalid: Mapping[str, int] | None = None,
     normal_sensor: Sequence[float] = (0.0, 0.0, 1.0),
+    normal_base: Sequence[float] | None = None,
     **metric_kw: Any,
 ) -> RunOutputs:
-    """Read a (possibly truncated) recording, write ``metrics.json`` and ``force.png``."""
+    """Read a (possibly truncated) recording, write ``metrics.json`` and ``force.png``.
+
+    normal_base: the task's force axis in the base frame (``motion.normal``): with it,
+    force.png gets a second panel, the commanded velocity along it.
+    """
     # Imported here: the recording path of a service should not load matplotlib.
     from services.recorder.plots import plot_force
 
-    rec = read_recording(recording_path, types=METRICS_TYPES)
+    # The commands too, for the velocity panel (compute_metrics only counts them).
+    rec = read_recording(recording_path, types=(*METRICS_TYPES, protocol.VelocityCommand))
     metrics = compute_metrics(rec, F_d=F_d, steady_from_s=steady_from_s, wall_s=wall_s,
                               recorder_invalid=recorder_invalid, normal_sensor=normal_sensor,
                               **metric_kw)
@@ -212,8 +218,37 @@ def write_outputs(
                           time_field=metric_kw.get("time_field", "sample_ns"),
                           t0_ns=int(metrics["t0_ns"]))
     ppath = plot_force(t, f, F_d, out / "force.png",
-                       title or str(metrics.get("scenario") or "force"), steady_from_s)
+                       title or str(metrics.get("scenario") or "force"), steady_from_s,
+                       velocity=commanded_normal_velocity(rec, normal_base,
+                                                          int(metrics["t0_ns"]))
+                       if normal_base is not None else None)
     return RunOutputs(Path(recording_path), mpath, ppath, metrics)
+
+
+def commanded_normal_velocity(rec: Sequence[Any], normal_base: Sequence[float], t0_ns: int
+                              ) -> tuple[list[float], list[float]]:
+    """(times s, m/s): each command's twist along ``normal_base``, at its log time (the
+    rig's receive time: a controller's own stamps do not move it)."""
+    n = [float(x) for x in normal_base]
+    norm = sum(x * x for x in n) ** 0.5 or 1.0
+    ts: list[float] = []
+    vs: list[float] = []
+    for m in rec:
+        if isinstance(m.message, protocol.VelocityCommand):
+            tw = m.message.twist
+            ts.append((m.log_time_ns - t0_ns) * 1e-9)
+            vs.append((tw[0] * n[0] + tw[1] * n[1] + tw[2] * n[2]) / norm)
+    return ts, vs
+
+
+def _controller_label(s: Scenario, cmd: str | None) -> str:
+    """``built-in nvts`` or the swapped command, without its interpreter and folders."""
+    if not cmd:
+        return f"built-in {s.controller.type}"
+    words = cmd.split()
+    if len(words) > 1 and Path(words[0]).name.startswith("python"):
+        words = words[1:]
+    return " ".join([Path(words[0]).name, *words[1:]])[:60]
 
 
 def run_metadata(s: Scenario, runtime: str, t0_ns: int) -> dict[str, Any]:
@@ -241,7 +276,10 @@ def finish_run(s: Scenario, runtime: str, out: Path, wall_s: float,
         out,
         F_d=s.desired_force_N,
         steady_from_s=s.steady_from_s,
-        title=f"{s.name} ({runtime})",
+        # Scenario, controller and the run's label (its folder: a suite point's name).
+        title=f"{s.name} | {_controller_label(s, (extra or {}).get('controller_cmd'))} | "
+              f"{out.name} ({runtime})",
+        normal_base=s.motion.normal,
         wall_s=wall_s,
         recorder_invalid=sink_invalid,
         scenario=s.name,

@@ -16,11 +16,14 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-__all__ = ["DPI", "FORCE_FIGSIZE", "GROUP_PANEL_SIZE", "plot_force", "plot_group"]
+__all__ = ["DPI", "FORCE_FIGSIZE", "FORCE_VELOCITY_FIGSIZE", "GROUP_PANEL_SIZE", "plot_force",
+           "plot_group"]
 
 DPI = 100
-#: force.png is FORCE_FIGSIZE * DPI pixels (800 x 450).
+#: force.png is FORCE_FIGSIZE * DPI pixels (800 x 450) ...
 FORCE_FIGSIZE = (8.0, 4.5)
+#: ... and 800 x 650 with its second panel, the commanded normal velocity.
+FORCE_VELOCITY_FIGSIZE = (8.0, 6.5)
 #: Each panel of a group figure (inches); the figure is ncols x nrows of them.
 GROUP_PANEL_SIZE = (5.0, 3.2)
 
@@ -35,8 +38,13 @@ def _steady_stats(t: np.ndarray, f: np.ndarray, steady_from_s: float
     return float(np.mean(steady)), float(np.std(steady, ddof=1)), float(np.max(steady))
 
 
+def _legend_outside(ax: Axes) -> None:
+    """The legend right of the axes: it never covers the trace."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=7)
+
+
 def _draw_force(ax: Axes, t: np.ndarray, f: np.ndarray, F_d: float, steady_from_s: float,
-                title: str) -> tuple[float, float, float] | None:
+                title: str, legend_outside: bool = False) -> tuple[float, float, float] | None:
     ax.plot(t, f, color="tab:blue", linewidth=1.0, label="$F_p$")
     ax.axhline(F_d, color="tab:red", linestyle="--", linewidth=1.0, label="$F_d$")
     end = float(t[-1]) if len(t) else steady_from_s
@@ -54,7 +62,10 @@ def _draw_force(ax: Axes, t: np.ndarray, f: np.ndarray, F_d: float, steady_from_
     ax.set_ylabel("force (N)")
     ax.set_title(title, fontsize=10)
     ax.grid(True, linewidth=0.4, alpha=0.6)
-    ax.legend(loc="upper right", fontsize=7)
+    if legend_outside:
+        _legend_outside(ax)
+    else:
+        ax.legend(loc="upper right", fontsize=7)
     return stats
 
 
@@ -74,14 +85,33 @@ def plot_force(
     path: str | os.PathLike[str],
     title: str,
     steady_from_s: float,
+    velocity: tuple[Sequence[float] | np.ndarray, Sequence[float] | np.ndarray] | None = None,
 ) -> Path:
-    """Force vs time with ``F_d`` dashed, the steady window shaded and eq. 34 annotated."""
+    """Force vs time with ``F_d`` dashed, the steady window shaded and eq. 34 annotated;
+    the legend outside the axes. ``velocity``: (times s, m/s) of the commanded velocity
+    along the force axis, drawn in a second panel on the same time axis."""
     t = np.asarray(times_s, dtype=float)
     f = np.asarray(force_N, dtype=float)
     if t.shape != f.shape:
         raise ValueError(f"times and forces differ in shape: {t.shape} vs {f.shape}")
-    fig = Figure(figsize=FORCE_FIGSIZE, dpi=DPI, layout="constrained")
-    _draw_force(fig.add_subplot(1, 1, 1), t, f, F_d, steady_from_s, title)
+    size = FORCE_FIGSIZE if velocity is None else FORCE_VELOCITY_FIGSIZE
+    fig = Figure(figsize=size, dpi=DPI, layout="constrained")
+    if velocity is None:
+        _draw_force(fig.add_subplot(1, 1, 1), t, f, F_d, steady_from_s, title, True)
+        return _save(fig, path)
+    tv, v = (np.asarray(x, dtype=float) for x in velocity)
+    if tv.shape != v.shape:
+        raise ValueError(f"velocity times and values differ in shape: {tv.shape} vs {v.shape}")
+    ax_f, ax_v = fig.subplots(2, 1, sharex=True, height_ratios=(2.2, 1.0))
+    _draw_force(ax_f, t, f, F_d, steady_from_s, title, True)
+    ax_f.set_xlabel("")
+    ax_v.step(tv, v * 1e3, where="post", color="tab:green", linewidth=0.9,
+              label="commanded $v_n$\n(+ away from\nthe surface)")
+    ax_v.axhline(0.0, color="0.4", linewidth=0.6)
+    ax_v.set_xlabel("time (s)")
+    ax_v.set_ylabel("$v_n$ (mm/s)")
+    ax_v.grid(True, linewidth=0.4, alpha=0.6)
+    _legend_outside(ax_v)
     return _save(fig, path)
 
 

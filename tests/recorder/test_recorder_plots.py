@@ -67,3 +67,27 @@ def test_group_png(tmp_path: Path) -> None:
     assert _png_size(one) == (int(GROUP_PANEL_SIZE[0] * DPI), int(2 * GROUP_PANEL_SIZE[1] * DPI))
     with pytest.raises(ValueError, match="cases"):
         plot_group([], tmp_path / "none.png", F_d=10.0, steady_from_s=40.0)
+
+
+def test_force_png_with_the_commanded_velocity_panel(tmp_path: Path) -> None:
+    from services.recorder.plots import FORCE_VELOCITY_FIGSIZE
+
+    t, f = _series(2)
+    v = (t[::3], np.where(t[::3] < 5.0, -0.002, 0.0005 * np.sin(t[::3])))
+    p = plot_force(t, f, 10.0, tmp_path / "force.png", "default | built-in nvts | run", 40.0,
+                   velocity=v)
+    assert _png_size(p) == (int(FORCE_VELOCITY_FIGSIZE[0] * DPI),
+                            int(FORCE_VELOCITY_FIGSIZE[1] * DPI))
+    assert _distinct_colours(p) > 50
+    with pytest.raises(ValueError, match="velocity"):
+        plot_force(t, f, 10.0, tmp_path / "bad.png", "bad", 40.0, velocity=([0.0], [0.0, 1.0]))
+
+
+def test_force_title_names_the_controller() -> None:
+    from services.config.scenario import load_scenario
+    from services.recorder.outputs import _controller_label
+
+    s = load_scenario("default")
+    assert _controller_label(s, None) == "built-in nvts"
+    assert _controller_label(s, ".venv/bin/python tests/suite/ref_controller.py --fault skip") \
+        == "ref_controller.py --fault skip"
