@@ -36,8 +36,9 @@ def test_no_doc_says_recordings_are_json() -> None:
         text = p.read_text(encoding="utf-8")
         for m in JSON_CLAIM.finditer(text):
             line = text.count("\n", 0, m.start()) + 1
-            # History ("Until session 6 the recording was JSON") is not a claim.
-            ctx = text[max(0, m.start() - 80):m.end()]
+            # History ("Until session 6 the recording was JSON") and the option ("JSON
+            # channels ... are optional") are not claims.
+            ctx = text[max(0, m.start() - 80):m.end() + 80]
             if re.search(r"\b(until|was|were|option|optional|asked)\b", ctx, re.I):
                 continue
             hits.append(f"{p.relative_to(ROOT)}:{line}: {m.group(0)}")
