@@ -46,6 +46,7 @@ from services.robot_server.server import (
     quat_integrate_floats,
     rotation_error_floats,
 )
+from services.robot_server.unlock import unlock_verdict
 
 __all__ = ["RobotServerCore"]
 
@@ -88,7 +89,6 @@ class RobotServerCore(ServiceCore):
         self.state_link: Link[RobotState] = Link(config.state_link, state_rng, physics_step_ns)
         self._dt_s = self.period_ns / _NS_PER_S
         self._max_watchdog_ns = round(config.max_watchdog_ms * 1e6)
-        self._unlock_min_delay_ns = round(config.unlock_min_delay_s * 1e9)
         self._operator_after_ns = None if operator is None else operator.unlock_after_ns
         self._lo = np.array(config.workspace.min_m, dtype=float)
         self._hi = np.array(config.workspace.max_m, dtype=float)
@@ -139,6 +139,9 @@ class RobotServerCore(ServiceCore):
         self._latest_answered = -1
         #: Why commands were rejected (``rejected`` counts them per topic).
         self.reject_reasons: Counter[str] = Counter()
+        #: The latest rejection, ``"<reason>: <field> <detail>"`` (every one, while the
+        #: events are rate-limited: what ``forcehil check-controller`` reports).
+        self.last_rejection = ""
         #: Commands accepted but scaled down to the speed limits.
         self.clamped = 0
         #: Valid commands that could not move the robot (protective stop).
@@ -219,6 +222,7 @@ class RobotServerCore(ServiceCore):
     def _reject(self, topic: Topic, reason: str, field: str, detail: str,
                 now_ns: int) -> list[Outbound]:
         self.reject_reasons[reason] += 1
+        self.last_rejection = f"{reason}: {field} {detail}"
         return self.on_invalid(topic, OutOfRange(field, f"{reason}: {detail}"), now_ns)
 
     def _receive_command(self, cmd: VelocityCommand, now_ns: int) -> list[Outbound]:
@@ -346,21 +350,9 @@ class RobotServerCore(ServiceCore):
 
     # -- unlock ------------------------------------------------------------------------
     def unlock_decision(self, now_ns: int) -> tuple[bool, str]:
-        """Whether an unlock request at ``now_ns`` is accepted, and why (no side effect).
-
-        Refused when not in protective stop, within ``unlock_min_delay_s`` of the
-        stop (UR's dashboard server: 5 s), or while the robot still brakes.
-        """
-        if self.mode != "protective_stop" or self._stopped_ns is None:
-            return False, f"not in protective stop (mode {self.mode})"
-        since_ns = now_ns - self._stopped_ns
-        if since_ns < self._unlock_min_delay_ns:
-            # Rounded down, so a refusal never reads as "5.0 s ..., the minimum is 5.0 s".
-            return False, (f"refused: {math.floor(since_ns / 1e8) / 10:.1f} s since the stop, "
-                           f"the minimum is {self.config.unlock_min_delay_s:.1f} s")
-        if not self.shaper.at_rest:
-            return False, "refused: the robot is still braking"
-        return True, f"unlocked {since_ns / 1e9:.3f} s after the stop"
+        """Whether an unlock request at ``now_ns`` is accepted, and why (no side effect)."""
+        return unlock_verdict(self.mode, self._stopped_ns, now_ns,
+                              self.config.unlock_min_delay_s, self.shaper.at_rest)
 
     def unlock(self, now_ns: int, by: str = "request") -> tuple[UnlockReply, list[Outbound]]:
         """An unlock request at ``now_ns`` (``by``: who asked, for the event): the
@@ -369,7 +361,7 @@ class RobotServerCore(ServiceCore):
         Accepted, the robot runs again from rest (zero target twist), with
         ``default_watchdog_ms`` of grace for its first command; in a contact above
         the limit, the trip threshold is the largest force held at rest plus
-        ``reenable_force_margin_N`` until the force falls below the limit.
+        ``reenable_force_margin_N``, then follows the force down (_observe_force).
         """
         accepted, reason = self.unlock_decision(now_ns)
         values: dict[str, float] = {}
