@@ -90,7 +90,7 @@ def sample_messages() -> list[tuple[str, Message]]:
             notes=("ünïcode note", ""))),
         # Not published on the bus (a query's reply), but every type has an encoding.
         (rig_key(RIG, ROBOT_UNLOCK), UnlockReply(
-            seq=2, stamp_ns=13_300_000_000, source="robot_server", accepted=False,
+            seq=2, stamp_ns=2_000_000_000, source="robot_server", accepted=False,
             reason="refused: 2.0 s since the stop, the minimum is 5.0 s")),
     ]
     assert {type(m) for _, m in out} == set(protocol.MESSAGE_TYPES.values())
