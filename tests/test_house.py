@@ -37,6 +37,7 @@ LAYERS: dict[str, int] = {
     "services.runtime": 4,
     "services.recorder": 5,
     "services.launch": 6,
+    "services.ros2": 6,  # the ROS 2 bridge: a controller participant, beside the launcher
     "services.apps": 7,
 }
 LAYER_NAMES = ["protocol", "contract", "cores", "wiring", "runtime", "recorder", "launch", "apps"]

@@ -42,6 +42,13 @@ def _add_cluster_args(p: argparse.ArgumentParser) -> None:
                    "from the worker")
 
 
+def _add_ros2_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--ros2-controller", metavar="CMD", default=None,
+                   help="a ROS 2 controller: run CMD beside the ROS 2 bridge, which is the "
+                   "rig's controller (wrench, joint states, pose, clock out; TwistStamped "
+                   "in; docs/ros2.md); needs the ros2 extra")
+
+
 def build_parser() -> argparse.ArgumentParser:
     # Long: one declaration per subcommand, in --help order; read top to bottom.
     from services.apps.zenoh_flags import add_zenoh_args
@@ -69,6 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="CMD",
         help="replace the built-in controller with this command (speaks PROTOCOL.md)",
     )
+    _add_ros2_arg(p)
     p.add_argument("--out", metavar="DIR", help="output directory (default out/<scenario>)")
     p.add_argument("--rig", default=None, help="rig name (key prefix forcehil/<rig>/)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
@@ -140,6 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
         "period in lockstep; find critical latency and period.",
     )
     p.add_argument("--controller", metavar="CMD")
+    _add_ros2_arg(p)
     p.add_argument("--scenario", default="default")
     p.add_argument("--out", default="out/suite")
     p.add_argument(
@@ -165,7 +174,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="conformance check of a controller process",
         description="Start CMD against an emulated rig and check it follows PROTOCOL.md.",
     )
-    p.add_argument("cmd", metavar="CMD")
+    p.add_argument("cmd", metavar="CMD", nargs="?",
+                   help="the controller (speaks PROTOCOL.md); or give --ros2-controller")
+    _add_ros2_arg(p)
     p.add_argument("--scenario", default="default")
     p.add_argument(
         "--budget-ms",
@@ -186,6 +197,10 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["plant", "speed", "transport", "realtime", "scale", "targets"],
     )
     p.add_argument("--out", default="out/bench")
+
+    from services.apps.ros2_cmd import add_ros2_bridge_parser
+
+    add_ros2_bridge_parser(sub)
 
     p = sub.add_parser(
         "service",
@@ -269,6 +284,10 @@ def _command(name: str) -> Callable[[argparse.Namespace], int]:
         from services.apps.bench import bench_command
 
         return bench_command
+    if name == "ros2-bridge":
+        from services.apps.ros2_cmd import ros2_bridge_command
+
+        return ros2_bridge_command
     raise AssertionError(name)
 
 

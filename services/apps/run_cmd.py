@@ -34,10 +34,19 @@ def _scenario(args: argparse.Namespace, scenario: str, rig: str | None) -> Scena
 
 def run_command(args: argparse.Namespace) -> int:
     s = _scenario(args, args.scenario, args.rig)
+    ros2 = getattr(args, "ros2_controller", None)
+    if ros2 is not None:
+        from services.ros2 import rclpy_missing
+
+        why = rclpy_missing()
+        if why is not None:
+            print(f"forcehil run: --ros2-controller: {why}", file=sys.stderr)
+            return 2
     try:
         m = run_scenario(s, args.runtime, args.out, controller_cmd=args.controller,
                          quiet=args.quiet, net=network_options(args),
-                         separate=args.separate_processes, shared=args.shared_emulator)
+                         separate=args.separate_processes, shared=args.shared_emulator,
+                         ros2_controller_cmd=ros2)
     except RunFailed as exc:
         print(f"forcehil run: failed: {exc}", file=sys.stderr)
         return 1

@@ -21,6 +21,7 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 
+from services.config.ros2 import Ros2Config
 from services.config.typed import ConfigError, build, to_mapping
 from services.controller.base import ControlTask
 from services.controller.core import ControllerConfig, ControllerParams
@@ -195,6 +196,7 @@ class Scenario:
         point in the base x-y plane (m); (0, 0) puts the top at the contact point.
     rig: key prefix segment ``forcehil/<rig>/``.
     reference: the paper's numbers for this case.
+    ros2: the ROS 2 bridge's topic and frame names (``--ros2-controller``, docs/ros2.md).
     """
 
     name: str
@@ -215,6 +217,7 @@ class Scenario:
     rig: str = "default"
     description: str = ""
     reference: PaperReference | None = None
+    ros2: Ros2Config = field(default_factory=Ros2Config)
 
     def __post_init__(self) -> None:
         if not self.desired_force_N > 0:

@@ -48,6 +48,7 @@ from services.launch.environment import child_command, controller_env, role_env
 from services.launch.errors import RunFailed
 from services.launch.supervise import CONTROLLER_GRACE_S
 from services.recorder.outputs import finish_run
+from services.ros2 import NODE_PROCESS, bridge_command
 from services.runtime.external import ExternalController
 from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S, HostOptions
 from services.runtime.local_host import LocalHost, local_hosts
@@ -161,8 +162,12 @@ class _Rig:
 
     def __init__(self, s: Scenario, runtime: str, out: Path, controller_cmd: str | None,
                  net: NetworkOptions, separate: bool, progress: _Progress,
-                 shared: bool = False) -> None:
+                 shared: bool = False, ros2_cmd: str | None = None) -> None:
         self.s = s
+        #: a ROS 2 controller: the bridge is the controller process, ros2_cmd runs beside it
+        self.ros2_cmd = ros2_cmd
+        if ros2_cmd is not None:
+            controller_cmd = bridge_command(out / "scenario.resolved.yaml")
         self.runtime = runtime
         self.out = out
         self.controller_cmd = controller_cmd
@@ -206,11 +211,17 @@ class _Rig:
                                  self.out / "scenario.resolved.yaml")
             try:
                 spawn("controller", self.controller_cmd, self.logs, env, self.procs)
+                if self.ros2_cmd is not None:
+                    spawn(NODE_PROCESS, self.ros2_cmd, self.logs, env, self.procs)
             except OSError as exc:
                 raise RunFailed(f"controller: {exc}") from None
 
     def check_children(self) -> None:
         for p in self.procs:
+            if p.name == NODE_PROCESS and not p.alive() and not group_alive(p.popen.pid):
+                # A ROS 2 node that ends, whatever its status, is a dead controller.
+                raise RunFailed(f"the ROS 2 node ({self.ros2_cmd}) exited with status "
+                                f"{p.popen.returncode} during the run:\n{p.tail()}")
             if not p.alive() and p.popen.returncode != 0:
                 raise RunFailed(f"service {p.name} exited with status "
                                 f"{p.popen.returncode}:\n{p.tail()}")
@@ -246,8 +257,8 @@ class _Rig:
             raise RunFailed(f"the recorder does not see {missing} within 60 s")
 
     def controller_alive(self) -> bool:
-        p = next((p for p in self.procs if p.name == "controller"), None)
-        return p is not None and (p.alive() or group_alive(p.popen.pid))
+        ps = [p for p in self.procs if p.name in ("controller", NODE_PROCESS)]
+        return bool(ps) and all(p.alive() or group_alive(p.popen.pid) for p in ps)
 
     # -- lockstep -----------------------------------------------------------------------
     def _local_participants(self) -> list[InProcessParticipant]:
@@ -321,9 +332,10 @@ class _Rig:
             if time.monotonic() > deadline:
                 raise RunFailed("lockstep run exceeded its wall-time bound")
         if "error" in result:
-            dead = [p.name for p in self.procs if not p.alive() and p.popen.returncode]
-            who = f" (service {', '.join(dead)} died)" if dead else ""
-            raise RunFailed(f"lockstep failed{who}: {result['error']}")
+            dead = [p for p in self.procs if not p.alive() and p.popen.returncode]
+            who = f" (service {', '.join(p.name for p in dead)} died)" if dead else ""
+            last = "".join(f"\n{p.name}: {p.tail(2)}" for p in dead)
+            raise RunFailed(f"lockstep failed{who}: {result['error']}{last}")
         summary: LockstepSummary = result["summary"]
         return summary
 
@@ -402,7 +414,8 @@ class _Rig:
 
 def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str | None,
                   quiet: bool, net: NetworkOptions | None = None,
-                  separate: bool = False, shared: bool = False) -> dict[str, Any]:
+                  separate: bool = False, shared: bool = False,
+                  ros2_cmd: str | None = None) -> dict[str, Any]:
     """Run ``s`` across processes (see the module docstring); returns the metrics.
 
     Raises :class:`RunFailed` when the run did not complete (the outputs of what
@@ -410,13 +423,13 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
     """
     if runtime not in ("lockstep", "realtime"):
         raise RunFailed(f"unknown runtime {runtime!r}")
-    if runtime == "lockstep" and separate and controller_cmd is not None:
+    if runtime == "lockstep" and separate and (controller_cmd or ros2_cmd) is not None:
         raise RunFailed("--separate-processes with --controller: a swapped controller runs "
                         "against the hosted emulator (the default lockstep), which delivers "
                         "its replies at the instants the built-in controller's would be")
     progress = _Progress(s, not quiet)
     rig = _Rig(s, runtime, out, controller_cmd, net or NetworkOptions(), separate, progress,
-               shared)
+               shared, ros2_cmd)
     t_start = time.monotonic()
     failure: str | None = None
     try:
@@ -447,6 +460,7 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
     metrics = finish_run(s, runtime, out, time.monotonic() - t_start, {}, {
         "service_exit_codes": {p.name: p.popen.returncode for p in rig.procs},
         "controller_cmd": controller_cmd,
+        **({"ros2_controller_cmd": ros2_cmd} if ros2_cmd is not None else {}),
         "recording_complete": failure is None,
     })
     if failure:

@@ -62,12 +62,15 @@ def run_scenario(
     net: NetworkOptions | None = None,
     separate: bool = False,
     shared: bool = False,
+    ros2_controller_cmd: str | None = None,
 ) -> dict[str, Any]:
     """Run ``s`` and write recording.mcap, metrics.json, force.png (and logs) to ``out_dir``.
 
     ``separate``: lockstep with every service in its own process (by default the
     emulated hardware shares the launcher's process). ``shared``: realtime with the
     emulated hardware in one process (by default one process per service).
+    ``ros2_controller_cmd``: a ROS 2 controller, run beside the ROS 2 bridge
+    (docs/ros2.md) in place of the built-in controller.
     Returns the metrics dict. Raises :class:`RunFailed` when the run did not
     complete, and before anything is written when the request cannot run.
     """
@@ -76,6 +79,8 @@ def run_scenario(
     if runtime == "inprocess" and controller_cmd:
         raise RunFailed("--controller needs a networked runtime (lockstep or realtime): "
                         "in-process runs every core in this one process")
+    if ros2_controller_cmd is not None:
+        _check_ros2(runtime, controller_cmd)
     if shared and runtime != "realtime":
         raise RunFailed("--shared-emulator is realtime's: lockstep shares the emulated "
                         "hardware already (unless --separate-processes), in-process all cores")
@@ -85,7 +90,20 @@ def run_scenario(
     if runtime == "inprocess":
         return _run_inprocess(s, out, quiet)
     return run_networked(s, runtime, out, controller_cmd=controller_cmd, quiet=quiet,
-                         net=net, separate=separate, shared=shared)
+                         net=net, separate=separate, shared=shared,
+                         ros2_cmd=ros2_controller_cmd)
+
+
+def _check_ros2(runtime: str, controller_cmd: str | None) -> None:
+    from services.ros2 import rclpy_missing
+
+    if controller_cmd:
+        raise RunFailed("--controller and --ros2-controller: one controller per run")
+    if runtime == "inprocess":
+        raise RunFailed("--ros2-controller needs a networked runtime (lockstep or realtime)")
+    why = rclpy_missing()
+    if why is not None:
+        raise RunFailed(f"--ros2-controller: {why}")
 
 
 #: A realtime service whose timers fire later than this at p99 did not keep the
