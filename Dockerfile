@@ -7,7 +7,7 @@ WORKDIR /opt/forcehil
 # made in the image has the bits of one made from a clone.
 COPY pyproject.toml uv.lock README.md ./
 RUN pip install --no-cache-dir uv==0.13.15 \
-    && uv export --locked --no-emit-project --extra cluster --extra mujoco -o /tmp/locked.txt \
+    && uv export --locked --no-emit-project --extra cluster --extra mujoco --extra ros2 -o /tmp/locked.txt \
     && uv pip install --system --no-cache -r /tmp/locked.txt
 COPY protocol ./protocol
 COPY services ./services

@@ -120,6 +120,25 @@ services:
     <<: *forcehil-service
     command: ["service", "clock", "--scenario", "${SCENARIO:-default}", "--runtime", "realtime"]
 
+  # -- profile "ros2": a ROS 2 controller through the bridge (docs/ros2.md) -------------
+  #
+  #   SCENARIO=default docker compose --profile ros2 up --build --scale controller=0 \
+  #       --abort-on-container-exit
+  #
+  # runs the ROS 2 bridge (`forcehil ros2-bridge`) as the rig's controller; --scale
+  # controller=0 leaves out the Zenoh controller. Your ROS 2 nodes join over DDS: in a
+  # container on the "rig" network, with the same ROS_DOMAIN_ID (default 0) and
+  # discovery range (default SUBNET). The bridge declares the controller token once a
+  # node subscribes to the wrench topic; the supervisor waits for that.
+  ros2:
+    <<: *forcehil-service
+    profiles: [ros2]
+    environment:
+      <<: *forcehil-env
+      ROS_DOMAIN_ID: "${ROS_DOMAIN_ID:-0}"
+      ROS_AUTOMATIC_DISCOVERY_RANGE: "${ROS_AUTOMATIC_DISCOVERY_RANGE:-SUBNET}"
+    command: ["ros2-bridge", "--scenario", "${SCENARIO:-default}", "--runtime", "realtime"]
+
   # -- profile "cluster": a sweep on a Dask cluster (docs/suite.md) --------------------
   #
   #   SCENARIO=default docker compose --profile cluster up --build --scale worker=4 \

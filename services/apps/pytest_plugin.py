@@ -4,7 +4,8 @@ Registered as the ``pytest11`` entry point ``forcehil``, so it is active whereve
 forcehil is installed. It adds
 
 - options ``--forcehil-controller CMD`` (a swapped controller process; the rig
-  then uses the lockstep runtime), ``--forcehil-scenario S`` (default
+  then uses the lockstep runtime), ``--forcehil-ros2-controller CMD`` (a ROS 2
+  node behind the ROS 2 bridge, docs/ros2.md), ``--forcehil-scenario S`` (default
   ``default``), ``--forcehil-runtime`` and ``--forcehil-duration S``;
 - the marker ``@pytest.mark.forcehil(scenario=..., overrides=[...], duration_s=...)``
   to configure the rig of one test;
@@ -115,6 +116,9 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     g = parser.getgroup("forcehil", "forcehil controller rig")
     g.addoption("--forcehil-controller", default=None, metavar="CMD",
                 help="controller process to test (speaks PROTOCOL.md); default: built-in")
+    g.addoption("--forcehil-ros2-controller", default=None, metavar="CMD",
+                help="a ROS 2 controller to test, behind forcehil's ROS 2 bridge "
+                "(docs/ros2.md; needs the ros2 extra)")
     g.addoption("--forcehil-scenario", default="default", metavar="S",
                 help="scenario name or file for forcehil_rig (default: default)")
     g.addoption("--forcehil-runtime", default=None, choices=["inprocess", "lockstep"],
@@ -129,6 +133,20 @@ def pytest_configure(config: pytest.Config) -> None:
         "configure the forcehil_rig of this test")
 
 
+def _controller_cmd(cmd: str | None, ros2_cmd: str | None) -> str | None:
+    """The controller command: ``cmd``, or the ROS 2 ``ros2_cmd`` behind the bridge."""
+    if ros2_cmd is None:
+        return cmd
+    from services.ros2 import bridged_command, rclpy_missing
+
+    if cmd is not None:
+        raise pytest.UsageError("--forcehil-controller and --forcehil-ros2-controller: one")
+    why = rclpy_missing()
+    if why is not None:
+        raise pytest.UsageError(f"--forcehil-ros2-controller: {why}")
+    return bridged_command(ros2_cmd)
+
+
 @pytest.fixture
 def forcehil_rig(request: pytest.FixtureRequest, tmp_path: Path) -> ForcehilRig:
     """A rig for the configured scenario and controller (options, then the marker)."""
@@ -141,7 +159,8 @@ def forcehil_rig(request: pytest.FixtureRequest, tmp_path: Path) -> ForcehilRig:
     return ForcehilRig(
         kw.get("scenario") or opt("--forcehil-scenario"),
         tmp_path / "forcehil",
-        controller_cmd=opt("--forcehil-controller"),
+        controller_cmd=_controller_cmd(opt("--forcehil-controller"),
+                                       opt("--forcehil-ros2-controller")),
         runtime=kw.get("runtime") or opt("--forcehil-runtime"),
         duration_s=kw.get("duration_s", opt("--forcehil-duration")),
         overrides=tuple(kw.get("overrides", ())),

@@ -8,6 +8,7 @@ package's top level (what the launcher uses) imports no ROS.
 from __future__ import annotations
 
 from services.ros2.availability import ROS2_INSTALL, rclpy_missing
-from services.ros2.launch import NODE_PROCESS, bridge_command
+from services.ros2.launch import NODE_PROCESS, bridge_command, bridged_command
 
-__all__ = ["NODE_PROCESS", "ROS2_INSTALL", "bridge_command", "rclpy_missing"]
+__all__ = ["NODE_PROCESS", "ROS2_INSTALL", "bridge_command", "bridged_command",
+           "rclpy_missing"]

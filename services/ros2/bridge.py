@@ -157,9 +157,6 @@ class Bridge:
     # -- life cycle -----------------------------------------------------------------------
     def __enter__(self) -> Bridge:
         self._spin.start()
-        # One subscriber for every rig message: Zenoh keeps the publish order within one
-        # subscriber only (PROTOCOL.md, "Lockstep").
-        self._zsub = self._session.declare_subscriber(self._prefix + "*/*", self._on_zenoh)
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -202,7 +199,14 @@ class Bridge:
         return True
 
     def announce(self) -> None:
-        """Declare ``alive/controller``: after the subscribers, as PROTOCOL.md asks."""
+        """Subscribe on Zenoh, then declare ``alive/controller`` (PROTOCOL.md's order).
+
+        Only once a ROS 2 node listens: until then the bridge does not subscribe, so
+        whoever checks for a subscriber to the rig's wrench sees none.
+        """
+        # One subscriber for every rig message: Zenoh keeps the publish order within one
+        # subscriber only (PROTOCOL.md, "Lockstep").
+        self._zsub = self._session.declare_subscriber(self._prefix + "*/*", self._on_zenoh)
         self._token = self._session.liveliness().declare_token(
             liveliness_key(self.settings.rig, "controller"))
 

@@ -12,14 +12,25 @@ import shlex
 import sys
 from pathlib import Path
 
-__all__ = ["NODE_PROCESS", "bridge_command"]
+__all__ = ["NODE_PROCESS", "bridge_command", "bridged_command"]
 
 #: The name (and log file) of the user's ROS 2 command in a run.
 NODE_PROCESS = "ros2_node"
 
 
-def bridge_command(scenario_file: Path, python: str | None = None) -> str:
-    """The command line of ``forcehil ros2-bridge`` for the run's resolved scenario (it
-    reads the rig, runtime and Zenoh endpoints from the controller's environment)."""
-    return shlex.join([python or sys.executable, "-m", "services.apps.cli", "ros2-bridge",
-                       "--scenario", str(scenario_file)])
+def bridge_command(scenario: Path | str | None, python: str | None = None) -> str:
+    """The command line of ``forcehil ros2-bridge`` for ``scenario`` (None: the bridge
+    reads ``$FORCEHIL_SCENARIO_FILE``); the rig, runtime and Zenoh endpoints come from
+    the controller's environment."""
+    argv = [python or sys.executable, "-m", "services.apps.cli", "ros2-bridge"]
+    return shlex.join(argv + (["--scenario", str(scenario)] if scenario is not None else []))
+
+
+def bridged_command(ros2_cmd: str, scenario: Path | str | None = None) -> str:
+    """One shell command that starts the bridge in the background and ``ros2_cmd`` beside
+    it: a ROS 2 controller as a Zenoh controller command, for the places that start one
+    command and stop its process group (the suite's runs, check-controller, the pytest
+    plugin). Both write to that command's log."""
+    if not ros2_cmd.strip():
+        raise ValueError("--ros2-controller: empty command")
+    return f"{bridge_command(scenario)} & {ros2_cmd}"

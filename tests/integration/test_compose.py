@@ -73,10 +73,12 @@ def test_compose_file_is_valid_and_has_every_service() -> None:
     cfg = compose_config(_clean_env(SCENARIO="group2_flat"))
     services = cfg["services"]
     assert set(services) == {"zenoh", "plant", "ft_sensor", "robot_server", "controller",
-                             "recorder", "supervisor", *CLUSTER_SERVICES}
-    # The cluster services start only with --profile cluster; the rig's without it.
+                             "recorder", "supervisor", "ros2", *CLUSTER_SERVICES}
+    # The cluster services start only with --profile cluster, the bridge only with
+    # --profile ros2; the rig's without either.
     for name, svc in services.items():
-        assert svc.get("profiles", []) == (["cluster"] if name in CLUSTER_SERVICES else []), name
+        want = ["cluster"] if name in CLUSTER_SERVICES else ["ros2"] if name == "ros2" else []
+        assert svc.get("profiles", []) == want, name
     for name in CLUSTER_SERVICES:
         svc = services[name]
         assert svc["image"] == "forcehil:latest" and svc["pull_policy"] == "build", name
@@ -149,6 +151,23 @@ def test_controller_override_example_replaces_only_the_controller() -> None:
         assert {k: cfg[name].get(k) for k in keys} == {k: base[name].get(k) for k in keys}, name
 
 
+def test_compose_ros2_profile_runs_the_launchers_bridge() -> None:
+    """The ros2 service is the command the launcher starts for --ros2-controller, in
+    realtime, on the rig's network; forcehil's own parser accepts it."""
+    from services.apps.cli import build_parser
+
+    svc = compose_config(_clean_env(SCENARIO="group2_flat"))["services"]["ros2"]
+    cmd = svc["command"]
+    assert cmd[:1] == ["ros2-bridge"] and "group2_flat" in cmd
+    args = build_parser().parse_args(cmd)
+    assert args.command == "ros2-bridge" and args.runtime == "realtime"
+    assert svc["image"] == "forcehil:latest" and svc["pull_policy"] == "build"
+    env = svc["environment"]
+    assert env["FORCEHIL_ZENOH_CONNECT"] == "tcp/zenoh:7447"
+    assert env["ROS_DOMAIN_ID"] == "0" and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
+    assert list(svc["networks"]) == ["rig"]
+
+
 def test_compose_scenario_values_default_to_the_default_scenario() -> None:
     from services.config.scenario import load_scenario
 
@@ -175,8 +194,8 @@ def test_compose_services_run_locally_to_a_finished_scenario(tmp_path: Path) -> 
     with open_session(ZenohOptions(mode="router", listen=(router_ep,))):
         try:
             for name, svc in cfg["services"].items():
-                if name == "zenoh" or "cluster" in svc.get("profiles", []):
-                    continue  # compose up without --profile cluster starts neither
+                if name == "zenoh" or svc.get("profiles"):
+                    continue  # compose up without --profile cluster / ros2 starts neither
                 env = dict(os.environ)
                 env.update({k: str(v) for k, v in svc["environment"].items()})
                 env["FORCEHIL_ZENOH_CONNECT"] = router_ep  # the router's address here

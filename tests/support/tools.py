@@ -13,7 +13,7 @@ import shutil
 
 import pytest
 
-__all__ = ["require_root", "require_tool"]
+__all__ = ["require", "require_root", "require_tool"]
 
 
 def _missing(what: str) -> None:
@@ -35,3 +35,9 @@ def require_tool(exe: str, package: str) -> str:
 def require_root(why: str) -> None:
     if os.geteuid() != 0:
         _missing(f"needs root: {why}")
+
+
+def require(problem: str | None) -> None:
+    """Skip (fail under CI) when ``problem`` says what is missing; nothing when None."""
+    if problem is not None:
+        _missing(problem)

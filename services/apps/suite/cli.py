@@ -47,6 +47,15 @@ def suite_command(args: argparse.Namespace) -> int:
         print(f"forcehil suite: error: {exc}", file=sys.stderr)
         return EXIT_BAD_SPEC
     controller = getattr(args, "controller", None)
+    ros2 = getattr(args, "ros2_controller", None)
+    if ros2 is not None:
+        why = _ros2_problem(controller)
+        if why:
+            print(f"forcehil suite: {why}", file=sys.stderr)
+            return EXIT_BAD_SPEC
+        from services.ros2 import bridged_command
+
+        controller = bridged_command(ros2)
     # Optional arguments the parser may grow (--runtime, --set, --duration, --jobs);
     # read defensively so this function works with today's parser.
     runtime = getattr(args, "runtime", None) or default_runtime(controller)
@@ -111,10 +120,33 @@ def _write_partial(partial: SuiteResult, out: Path, printer: LinePrinter) -> Non
           f"wrote the partial report {paths['md']}, {paths['json']}", file=sys.stderr)
 
 
+def _ros2_problem(controller: str | None) -> str | None:
+    """Why ``--ros2-controller`` cannot run here (None: it can)."""
+    if controller is not None:
+        return "--controller and --ros2-controller: one controller"
+    from services.ros2 import rclpy_missing
+
+    return rclpy_missing()
+
+
 def check_controller_command(args: argparse.Namespace) -> int:
     from services.apps.suite.conformance import check_controller, format_report
 
-    report = check_controller(args.cmd, scenario=args.scenario,
+    cmd = args.cmd
+    ros2 = getattr(args, "ros2_controller", None)
+    if (cmd is None) == (ros2 is None):
+        print("forcehil check-controller: give CMD or --ros2-controller CMD (one)",
+              file=sys.stderr)
+        return EXIT_BAD_SPEC
+    if ros2 is not None:
+        why = _ros2_problem(None)
+        if why:
+            print(f"forcehil check-controller: {why}", file=sys.stderr)
+            return EXIT_BAD_SPEC
+        from services.ros2 import bridged_command
+
+        cmd = bridged_command(ros2, args.scenario)
+    report = check_controller(cmd, scenario=args.scenario,
                               budget_ms=getattr(args, "budget_ms", None))
     print(format_report(report))
     return 0 if report.passed else EXIT_FAILED
