@@ -233,7 +233,8 @@ class _Rig:
         deadline = time.monotonic() + timeout_s
         # The shared emulator's process carries the tokens of the cores it hosts.
         watched = [p for p in self.procs if p.name in names or (
-            p.name == EMULATOR_PROCESS and set(names) & set(EMULATOR_CORES))]
+            p.name == EMULATOR_PROCESS and set(names) & set(EMULATOR_CORES)) or (
+            p.name == NODE_PROCESS and "controller" in names)]  # the bridge waits for it
         while True:
             if self.watcher.wait_for(list(names),
                                      min(0.2, max(0.0, deadline - time.monotonic()))):

@@ -234,7 +234,6 @@ class Bridge:
 
     def _relay(self, m: Message) -> None:
         """Publish ``m`` on ROS (the lock held): the clock first at a new instant."""
-        t = m.sample_ns if isinstance(m, WrenchSample) else m.stamp_ns
         if m.stamp_ns > self._clock_ns:
             self._clock_ns = m.stamp_ns
             self._pub_clock.publish(Clock(clock=ros_time(m.stamp_ns)))
@@ -243,7 +242,7 @@ class Bridge:
             return
         assert isinstance(m, WrenchSample)
         w = WrenchStamped()
-        w.header.stamp = ros_time(t)
+        w.header.stamp = ros_time(m.sample_ns)
         w.header.frame_id = self._cfg.sensor_frame
         w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = m.force_N
         w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = m.torque_Nm

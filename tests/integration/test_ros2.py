@@ -88,8 +88,14 @@ def _timing_kept(m: dict) -> None:
 
 
 def test_pi_node_holds_force_in_realtime(tmp_path: Path) -> None:
-    r = _run(tmp_path / "rt", node_cmd(PI), "--shared-emulator", runtime="realtime")
+    # The node also calls the dashboard's unlock once: with no protective stop to
+    # release, the rig refuses, and says why.
+    unlock = tmp_path / "unlock.txt"
+    r = _run(tmp_path / "rt", node_cmd(PI, "unlock_after:=3", f"unlock_result:={unlock}"),
+             "--shared-emulator", runtime="realtime")
     assert r.returncode == 0, r.stderr[-3000:]
+    ok, _, reason = unlock.read_text().partition(" ")
+    assert ok == "False" and reason, reason
     m = _metrics(tmp_path / "rt")
     rs = m["services"]["robot_server"]["values"]
     assert rs["link.command.delivered"] > 0, rs  # the node's twists reached the robot

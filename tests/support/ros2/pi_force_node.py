@@ -9,7 +9,10 @@ variables; defaults otherwise). Test behaviours, as ROS parameters (``--ros-args
 * ``twist_topic``: where to publish (a wrong name for the wrong-topic test);
 * ``hostile_every``: every Nth answer is hostile instead (NaN, inf, 50 m/s, frame tool0,
   in turn), to check that the rig rejects them and keeps regulating;
-* ``die_after``: SIGKILL itself after that many samples (a node that dies).
+* ``die_after``: SIGKILL itself after that many samples (a node that dies);
+* ``unlock_after``: after that many samples, call the dashboard's
+  ``unlock_protective_stop`` (std_srvs/Trigger) once and write ``success message`` to
+  the file ``unlock_result``.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from geometry_msgs.msg import TwistStamped, WrenchStamped
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
 
 #: v_z = (KP e + KI integral(e)) / B_P, e = F_p - F_d: an admittance of B_P (N s/m), its
 #: loop crossover k_e / B_P = 3.3 rad/s on the default 5000 N/m surface; the integral only
@@ -40,6 +44,9 @@ class PiForce(Node):
         twist_topic = self.declare_parameter("twist_topic", "/servo_node/delta_twist_cmds").value
         self.hostile_every = int(self.declare_parameter("hostile_every", 0).value)
         self.die_after = int(self.declare_parameter("die_after", 0).value)
+        self.unlock_after = int(self.declare_parameter("unlock_after", 0).value)
+        self.unlock_result = str(self.declare_parameter("unlock_result", "").value)
+        self.unlock = self.create_client(Trigger, "/dashboard_client/unlock_protective_stop")
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         # Publisher first: it is matched by the time the first wrench comes.
         self.pub = self.create_publisher(TwistStamped, twist_topic, qos)
@@ -73,8 +80,16 @@ class PiForce(Node):
             else:
                 out.header.frame_id = "tool0"
         self.pub.publish(out)
+        if self.unlock_after and self.n == self.unlock_after:
+            self.unlock.call_async(Trigger.Request()).add_done_callback(self.on_unlocked)
         if self.die_after and self.n >= self.die_after:
             os.kill(os.getpid(), signal.SIGKILL)
+
+
+    def on_unlocked(self, future: object) -> None:
+        r = future.result()  # type: ignore[attr-defined]
+        with open(self.unlock_result, "w") as f:
+            f.write(f"{r.success} {r.message}")
 
 
 def main() -> int:
