@@ -48,7 +48,7 @@ from services.launch.environment import child_command, controller_env, role_env
 from services.launch.errors import RunFailed
 from services.launch.supervise import CONTROLLER_GRACE_S
 from services.recorder.outputs import finish_run
-from services.ros2 import NODE_PROCESS, bridge_command
+from services.ros2 import BRIDGE_TOKEN, NODE_PROCESS, bridge_command
 from services.runtime.external import ExternalController
 from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S, HostOptions
 from services.runtime.local_host import LocalHost, local_hosts
@@ -234,7 +234,8 @@ class _Rig:
         # The shared emulator's process carries the tokens of the cores it hosts.
         watched = [p for p in self.procs if p.name in names or (
             p.name == EMULATOR_PROCESS and set(names) & set(EMULATOR_CORES)) or (
-            p.name == NODE_PROCESS and "controller" in names)]  # the bridge waits for it
+            p.name == NODE_PROCESS and "controller" in names) or (  # the bridge waits for it
+            p.name == "controller" and BRIDGE_TOKEN in names)]
         while True:
             if self.watcher.wait_for(list(names),
                                      min(0.2, max(0.0, deadline - time.monotonic()))):
@@ -285,6 +286,8 @@ class _Rig:
 
     def run_lockstep(self) -> dict[str, int]:
         """Drive the run; returns the messages the recorder must hold per key."""
+        if self.ros2_cmd is not None and not self.wait_alive([BRIDGE_TOKEN], 120.0):
+            raise RunFailed("the ROS 2 bridge did not start within 120 s")
         if self.external and not self.wait_alive(["controller"], CONTROLLER_GRACE_S):
             self.check_children()
             raise RunFailed(

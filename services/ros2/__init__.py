@@ -8,7 +8,7 @@ package's top level (what the launcher uses) imports no ROS.
 from __future__ import annotations
 
 from services.ros2.availability import ROS2_INSTALL, rclpy_missing
-from services.ros2.launch import NODE_PROCESS, bridge_command, bridged_command
+from services.ros2.launch import BRIDGE_TOKEN, NODE_PROCESS, bridge_command, bridged_command
 
-__all__ = ["NODE_PROCESS", "ROS2_INSTALL", "bridge_command", "bridged_command",
+__all__ = ["BRIDGE_TOKEN", "NODE_PROCESS", "ROS2_INSTALL", "bridge_command", "bridged_command",
            "rclpy_missing"]

@@ -12,10 +12,14 @@ import shlex
 import sys
 from pathlib import Path
 
-__all__ = ["NODE_PROCESS", "bridge_command", "bridged_command"]
+__all__ = ["BRIDGE_TOKEN", "NODE_PROCESS", "bridge_command", "bridged_command"]
 
 #: The name (and log file) of the user's ROS 2 command in a run.
 NODE_PROCESS = "ros2_node"
+#: The bridge's own liveliness token (``alive/ros2_bridge``), declared as soon as its Zenoh
+#: session is open: the launcher's 30 s for the node count from there, not from a
+#: start-up (rclpy, the message packages) that a busy machine makes slow.
+BRIDGE_TOKEN = "ros2_bridge"
 
 
 def bridge_command(scenario: Path | str | None, python: str | None = None) -> str:

@@ -9,8 +9,9 @@ from typing import Any
 
 from services.config.scenario import Scenario
 from services.models import robot_model
+from services.ros2.launch import BRIDGE_TOKEN
 from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S
-from services.runtime.zenoh_session import ZenohOptions, open_session
+from services.runtime.zenoh_session import ZenohOptions, announce, open_session
 
 __all__ = ["EXIT_NO_NODE", "run_bridge", "unlock_via"]
 
@@ -37,32 +38,39 @@ def unlock_via(session: Any, rig: str) -> tuple[bool, str]:
 def run_bridge(s: Scenario, runtime: str, zopts: ZenohOptions) -> int:
     """Serve the bridge for scenario ``s`` until SIGTERM; 0 then, :data:`EXIT_NO_NODE` when
     no node subscribed or (lockstep) a sample went unanswered, with the reason on stderr."""
-    from services.ros2.bridge import Bridge, BridgeSettings
-
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    c = s.controller_config
-    settings = BridgeSettings(
-        rig=s.rig, ros2=s.ros2, lockstep=runtime == "lockstep",
-        joint_names=robot_model(s.robot.model).joint_names, accel_m_s2=c.accel_m_s2,
-        watchdog_ns=round(c.watchdog_ms * 1e6),
-        reply_timeout_s=max(1.0, DEFAULT_WAIT_TIMEOUT_S - _REPLY_MARGIN_S))
-    with open_session(zopts) as session, \
-            Bridge(session, settings, lambda: unlock_via(session, s.rig)) as bridge:
-        print(f"ros2-bridge: rig {s.rig!r}, {runtime}; waiting for a node on "
-              f"{s.ros2.wrench_topic}", file=sys.stderr, flush=True)
-        if not bridge.ready(stop):
-            if stop.is_set():
-                return 0
-            print(f"ros2-bridge: {bridge.failure}", file=sys.stderr, flush=True)
-            return EXIT_NO_NODE
-        bridge.announce()
-        print("ros2-bridge: node subscribed; controller token declared", file=sys.stderr,
-              flush=True)
-        while not stop.is_set() and not bridge.failed.is_set():
-            stop.wait(0.1)  # bounded: SIGTERM ends every run
-        print(f"ros2-bridge: relayed {bridge.counts}", file=sys.stderr, flush=True)
-        if bridge.failed.is_set():
-            print(f"ros2-bridge: {bridge.failure}", file=sys.stderr, flush=True)
-            return EXIT_NO_NODE
+    with open_session(zopts) as session, announce(session, s.rig, BRIDGE_TOKEN):
+        # rclpy and the message packages only now: seconds on a busy machine.
+        from services.ros2.bridge import Bridge, BridgeSettings
+
+        c = s.controller_config
+        settings = BridgeSettings(
+            rig=s.rig, ros2=s.ros2, lockstep=runtime == "lockstep",
+            joint_names=robot_model(s.robot.model).joint_names, accel_m_s2=c.accel_m_s2,
+            watchdog_ns=round(c.watchdog_ms * 1e6),
+            reply_timeout_s=max(1.0, DEFAULT_WAIT_TIMEOUT_S - _REPLY_MARGIN_S))
+        with Bridge(session, settings, lambda: unlock_via(session, s.rig)) as bridge:
+            return _serve(bridge, s, runtime, stop)
+
+
+def _say(text: str) -> None:
+    print(f"ros2-bridge: {text}", file=sys.stderr, flush=True)
+
+
+def _serve(bridge: Any, s: Scenario, runtime: str, stop: threading.Event) -> int:
+    _say(f"rig {s.rig!r}, {runtime}; waiting for a node on {s.ros2.wrench_topic}")
+    if not bridge.ready(stop):
+        if stop.is_set():
+            return 0
+        _say(str(bridge.failure))
+        return EXIT_NO_NODE
+    bridge.announce()
+    _say("node subscribed; controller token declared")
+    while not stop.is_set() and not bridge.failed.is_set():
+        stop.wait(0.1)  # bounded: SIGTERM ends every run
+    _say(f"relayed {bridge.counts}")
+    if bridge.failed.is_set():
+        _say(str(bridge.failure))  # last: the launcher quotes the log's last lines
+        return EXIT_NO_NODE
     return 0
