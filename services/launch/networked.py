@@ -286,13 +286,17 @@ class _Rig:
 
     def run_lockstep(self) -> dict[str, int]:
         """Drive the run; returns the messages the recorder must hold per key."""
-        if self.ros2_cmd is not None and not self.wait_alive([BRIDGE_TOKEN], 120.0):
-            raise RunFailed("the ROS 2 bridge did not start within 120 s")
-        if self.external and not self.wait_alive(["controller"], CONTROLLER_GRACE_S):
+        grace = CONTROLLER_GRACE_S
+        if self.ros2_cmd is not None:
+            if not self.wait_alive([BRIDGE_TOKEN], 120.0):
+                raise RunFailed("the ROS 2 bridge did not start within 120 s")
+            # The bridge bounds its own wait for the node, and says what it found.
+            grace += self.s.ros2.node_wait_s + self.s.ros2.twist_wait_s
+        if self.external and not self.wait_alive(["controller"], grace):
             self.check_children()
             raise RunFailed(
                 f"no controller liveliness token ({rig_key(self.s.rig, 'alive/controller')}) "
-                f"within {CONTROLLER_GRACE_S:.0f} s: lockstep sends the first sample only "
+                f"within {grace:.0f} s: lockstep sends the first sample only "
                 "once the controller has declared its subscribers and then its token "
                 "(protocol/PROTOCOL.md)")
         if not self.watcher.wait_for(self.names, 120.0):
