@@ -284,19 +284,24 @@ class _Rig:
                                             alive=self.controller_alive))
         return local
 
+    def _wait_controller(self) -> bool:
+        """The controller's token, within CONTROLLER_GRACE_S; longer for a ROS 2 bridge
+        (ours, or the one in a suite's controller command: its token ``ros2_bridge`` says
+        it is up), which bounds its own wait for the node and says what it found."""
+        if self.ros2_cmd is not None and not self.wait_alive([BRIDGE_TOKEN], 120.0):
+            raise RunFailed("the ROS 2 bridge did not start within 120 s")
+        if self.wait_alive(["controller"], CONTROLLER_GRACE_S):
+            return True
+        more = self.s.ros2.node_wait_s + self.s.ros2.twist_wait_s
+        return BRIDGE_TOKEN in self.watcher.alive() and self.wait_alive(["controller"], more)
+
     def run_lockstep(self) -> dict[str, int]:
         """Drive the run; returns the messages the recorder must hold per key."""
-        grace = CONTROLLER_GRACE_S
-        if self.ros2_cmd is not None:
-            if not self.wait_alive([BRIDGE_TOKEN], 120.0):
-                raise RunFailed("the ROS 2 bridge did not start within 120 s")
-            # The bridge bounds its own wait for the node, and says what it found.
-            grace += self.s.ros2.node_wait_s + self.s.ros2.twist_wait_s
-        if self.external and not self.wait_alive(["controller"], grace):
+        if self.external and not self._wait_controller():
             self.check_children()
             raise RunFailed(
                 f"no controller liveliness token ({rig_key(self.s.rig, 'alive/controller')}) "
-                f"within {grace:.0f} s: lockstep sends the first sample only "
+                f"within {CONTROLLER_GRACE_S:.0f} s: lockstep sends the first sample only "
                 "once the controller has declared its subscribers and then its token "
                 "(protocol/PROTOCOL.md)")
         if not self.watcher.wait_for(self.names, 120.0):
