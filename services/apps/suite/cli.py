@@ -23,7 +23,9 @@ __all__ = ["EXIT_BAD_SPEC", "EXIT_FAILED", "check_controller_command", "default_
 
 EXIT_FAILED = 1
 EXIT_BAD_SPEC = 2
-#: check-controller --ros2-controller: longest wait for the rig's wrench to be subscribed.
+#: check-controller: longest wait for the rig's wrench to be subscribed (a Zenoh controller;
+#: a ROS 2 node behind the bridge).
+START_TIMEOUT_S = 20.0
 ROS2_START_TIMEOUT_S = 60.0
 
 
@@ -149,8 +151,9 @@ def check_controller_command(args: argparse.Namespace) -> int:
         cmd = bridged_command(ros2, args.scenario)
     # The bridge subscribes to the rig once the node has subscribed on ROS 2: its start-up
     # (rclpy, DDS discovery) and its own bounded wait for the node come first.
-    extra = {"start_timeout_s": ROS2_START_TIMEOUT_S} if ros2 is not None else {}
     report = check_controller(cmd, scenario=args.scenario,
-                              budget_ms=getattr(args, "budget_ms", None), **extra)
+                              budget_ms=getattr(args, "budget_ms", None),
+                              start_timeout_s=ROS2_START_TIMEOUT_S if ros2 is not None
+                              else START_TIMEOUT_S)
     print(format_report(report))
     return 0 if report.passed else EXIT_FAILED
