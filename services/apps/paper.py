@@ -91,7 +91,7 @@ def case_metrics(s: Scenario, m: Mapping[str, Any], *, wall_s: float | None = No
         mean_N=m.get("mean_force_N"), std_N=m.get("std_force_N"), max_N=m.get("max_force_N"),
         peak_N=m.get("peak_force_N"), peak_time_s=m.get("peak_time_s"),
         settle_time_s=m.get("settle_time_s"), contact_time_s=m.get("contact_time_s"),
-        kp=s.controller.params.kp,
+        kp=getattr(s.controller.params, "kp", None),  # a law without kp: none
         paper_mean_N=ref.mean_N if ref else None, paper_std_N=ref.std_N if ref else None,
         paper_max_N=ref.max_N if ref else None,
         max_basis="peak" if group == 2 else "steady",

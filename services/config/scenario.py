@@ -23,8 +23,8 @@ import yaml
 
 from services.config.typed import ConfigError, build, to_mapping
 from services.controller.base import ControlTask
-from services.controller.core import ControllerConfig, ControllerParams
-from services.controller.registry import registered
+from services.controller.core import ControllerConfig
+from services.controller.registry import law_params, registered
 from services.ft_sensor.model import SensorModel
 from services.links.config import LinkConfig
 from services.plant.disturbance import DisturbanceConfig
@@ -84,8 +84,11 @@ class RobotProfile:
 class ControllerSpec:
     """A control law by registry name with its parameters (``configs/controllers/*.yaml``).
 
-    type: registered law (``nvts``, ``nvts_impc``, ``ese``, ``vts``, ``admittance``).
-    params: the law's parameters; only fields of the chosen law may be set.
+    type: registered law (``nvts``, ``nvts_impc``, ``ese``, ``vts``, ``admittance``, or
+        any law registered since).
+    params: the law's parameters; only fields of the chosen law may be set. The
+        registry knows them (:func:`~services.controller.registry.law_params`): read
+        as a mapping, held as the params dataclass the law registered.
     accel_m_s2: speedl acceleration sent with each command (m/s²).
     watchdog_ms: speedl watchdog sent with each command (ms).
     contact_force_N: pressing force from which the law counts as in contact.
@@ -93,7 +96,7 @@ class ControllerSpec:
     """
 
     type: str
-    params: ControllerParams = field(default_factory=ControllerParams)
+    params: Any = field(default_factory=dict)
     accel_m_s2: float = 0.5
     watchdog_ms: float = 200.0
     contact_force_N: float = 0.5
@@ -105,6 +108,10 @@ class ControllerSpec:
                 f"type: {self.type!r} is not a registered controller "
                 f"(known: {', '.join(registered())})"
             )
+        try:
+            object.__setattr__(self, "params", law_params(self.type, self.params))
+        except ValueError as exc:
+            raise ValueError(f"params.{exc}") from None
         self.service_config(ControlTask())
 
     def service_config(self, task: ControlTask) -> ControllerConfig:

@@ -18,64 +18,24 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any, Literal
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from protocol import Message, RobotState, Topic, VelocityCommand, WrenchSample
-from services.controller.base import ControlTask, TimeUnit, params_from_mapping
-from services.controller.registry import make, params_type
+from services.controller.base import ControlTask
+from services.controller.registry import law_params, make, params_type
 from services.core import Outbound, ServiceCore
 
-__all__ = ["ControllerConfig", "ControllerCore", "ControllerParams"]
+__all__ = ["ControllerConfig", "ControllerCore"]
 
 _WIRE_MAX_ACCEL = 1e3
 _WIRE_MAX_WATCHDOG_NS = 10**11
 
 
-@dataclass(frozen=True, kw_only=True)
-class ControllerParams:
-    """Every parameter any built-in law takes, each optional (None = the law's default).
-
-    A generic YAML loader can build this from ``params:``; ``ControllerConfig``
-    then checks that only fields of the chosen law are set, and the law's own
-    params dataclass validates the values. Meanings and units: the laws'
-    params classes (NvtsParams, NvtsImpcParams, EseParams, VtsParams,
-    AdmittanceParams, CommonParams).
-    """
-
-    kp: float | None = None
-    ki: float | None = None
-    kd: float | None = None
-    M_p: float | None = None
-    B_p: float | None = None
-    K_p: float | None = None
-    integral_time_unit: TimeUnit | None = None
-    derivative_time_unit: TimeUnit | None = None
-    derivative_filter_tau_s: float | None = None
-    I_S1: float | None = None
-    I_S2: float | None = None
-    B_S: float | None = None
-    B_C: float | None = None
-    impact_window_samples: int | None = None
-    impact_time_unit: TimeUnit | None = None
-    impact_integrand: Literal["window_mean", "sample"] | None = None
-    min_deflection_m: float | None = None
-    k_e_initial_N_per_m: float | None = None
-    desired_derivatives: bool | None = None
-    velocity_unit: Literal["m/s", "mm/s"] | None = None
-    max_normal_speed_m_s: float | None = None
-    anti_windup: bool | None = None
-    integral_limit_N: float | None = None
-
-    def as_mapping(self) -> dict[str, Any]:
-        """The fields that are set."""
-        return {
-            f.name: getattr(self, f.name)
-            for f in dataclasses.fields(self)
-            if getattr(self, f.name) is not None
-        }
+#: The default law's parameters (NVTS, paper Table 2, UR5).
+_DEFAULT_PARAMS: dict[str, Any] = {"kp": 0.4, "ki": 0.8, "kd": 5.0, "B_p": 15000.0}
 
 
 @dataclass(frozen=True)
@@ -83,7 +43,10 @@ class ControllerConfig:
     """Configuration of the controller service.
 
     type: registered law name (``nvts``, ``nvts_impc``, ``ese``, ``vts``,
-        ``admittance``). params: its parameters (configs/controllers/*.yaml).
+        ``admittance``, or any law registered since). params: its parameters
+        (configs/controllers/*.yaml): a mapping, or the law's params dataclass,
+        held as the dataclass the law registered
+        (:func:`~services.controller.registry.law_params`).
     desired_force_N, normal, tangential_velocity_m_s, contact_force_N: the
         :class:`~services.controller.base.ControlTask`.
     accel_m_s2: acceleration of every command (m/s², speedl ``a``).
@@ -91,7 +54,7 @@ class ControllerConfig:
     """
 
     type: str = "nvts"
-    params: ControllerParams = ControllerParams(kp=0.4, ki=0.8, kd=5.0, B_p=15000.0)
+    params: Any = field(default_factory=lambda: dict(_DEFAULT_PARAMS))
     desired_force_N: float = 10.0
     normal: tuple[float, ...] = (0.0, 0.0, 1.0)
     tangential_velocity_m_s: tuple[float, ...] = (0.0, 0.0, 0.0)
@@ -100,19 +63,11 @@ class ControllerConfig:
     watchdog_ms: float = 200.0
 
     def __post_init__(self) -> None:
-        cls = params_type(self.type)
-        if cls is not None:
-            allowed = {f.name for f in dataclasses.fields(cls)}
-            for name in self.params.as_mapping():
-                if name not in allowed:
-                    raise ValueError(
-                        f"params.{name}: not a parameter of {self.type!r} "
-                        f"(allowed: {sorted(allowed)})"
-                    )
-            try:
-                params_from_mapping(cls, self.params.as_mapping())
-            except ValueError as exc:
-                raise ValueError(f"params.{exc}") from None
+        params_type(self.type)  # "type: unknown controller ..." before any params error
+        try:
+            object.__setattr__(self, "params", law_params(self.type, self.params))
+        except ValueError as exc:
+            raise ValueError(f"params.{exc}") from None
         self.task()
         if not (math.isfinite(self.accel_m_s2) and 0.0 < self.accel_m_s2 <= _WIRE_MAX_ACCEL):
             raise ValueError(f"accel_m_s2: {self.accel_m_s2} must be in (0, {_WIRE_MAX_ACCEL}]")
@@ -136,15 +91,11 @@ class ControllerConfig:
         unknown = sorted(set(d) - {f.name for f in dataclasses.fields(cls)})
         if unknown:
             raise ValueError(f"{unknown[0]}: not a controller config field")
-        raw = d.pop("params", None) or {}
-        try:
-            params = params_from_mapping(ControllerParams, raw)
-        except ValueError as exc:
-            raise ValueError(f"params.{exc}") from None
+        d["params"] = d.get("params") or {}
         for key in ("normal", "tangential_velocity_m_s"):
             if key in d:
                 d[key] = tuple(float(v) for v in d[key])
-        return cls(params=params, **d)
+        return cls(**d)
 
 
 class ControllerCore(ServiceCore):
@@ -159,7 +110,7 @@ class ControllerCore(ServiceCore):
         super().__init__()
         # rng unused: every law is deterministic; accepted for a uniform constructor.
         self.config = config
-        self.controller = make(config.type, config.params.as_mapping(), config.task())
+        self.controller = make(config.type, config.params, config.task())
         self._watchdog_ns = round(config.watchdog_ms * 1e6)
         self.state: RobotState | None = None
         self._last_sample_ns: int | None = None

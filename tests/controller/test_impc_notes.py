@@ -19,6 +19,7 @@ I_imp stays near I_S1 and B(t) near 306.
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -41,7 +42,7 @@ SEEDS = (1, 2)
 
 def _config(name: str) -> tuple[str, dict[str, Any]]:
     cfg = ControllerConfig.from_mapping(yaml.safe_load((CONFIGS / f"{name}.yaml").read_text()))
-    return cfg.type, dict(cfg.params.as_mapping())
+    return cfg.type, dict(asdict(cfg.params))
 
 
 def _vibration(seed: int) -> np.ndarray:

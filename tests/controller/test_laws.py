@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +29,7 @@ def _load(name: str) -> ControllerConfig:
 
 def _make(name: str, **task: Any) -> Controller:
     cfg = _load(name)
-    return make(cfg.type, cfg.params.as_mapping(), ControlTask(**task))
+    return make(cfg.type, asdict(cfg.params), ControlTask(**task))
 
 
 def _sample(seq: int, t_ns: int, f_p: float) -> WrenchSample:
@@ -62,7 +63,7 @@ def test_nvts_xmate_has_no_overshoot_and_creeps_to_fd(k_e: float) -> None:
 
 def test_xmate_gains_with_integral_in_seconds_stick_at_8_newton() -> None:
     cfg = _load("nvts_xmate7pro")
-    params = {**cfg.params.as_mapping(), "integral_time_unit": "s"}
+    params = {**asdict(cfg.params), "integral_time_unit": "s"}
     r = run_loop(make("nvts", params), duration_s=30.0, t_p_ms=4, k_e_N_per_m=5e3,
                  T_R_s=0.01, start_height_m=0.001)
     assert abs(r.window(25.0).mean() - F_D * 4.0 / 5.0) < 0.1
@@ -140,7 +141,7 @@ def test_admittance_keeps_the_fixed_stiffness_static_error() -> None:
 
 def test_impc_damping_follows_a1_a3() -> None:
     cfg = _load("nvts_impc_xmate7pro")
-    ctrl = make("nvts_impc", cfg.params.as_mapping())
+    ctrl = make("nvts_impc", asdict(cfg.params))
     assert isinstance(ctrl, NvtsImpcController)
     rng = np.random.default_rng(12345)
     forces = F_D + rng.normal(0.0, 0.3, 400) + np.where(np.arange(400) > 200, 1.0, 0.0)
@@ -252,7 +253,7 @@ def test_safe_nvts_bounds_speed_and_does_not_wind_up_in_free_space() -> None:
         out = c.update(_sample(k, k * 50_000_000, 0.0), None)
         assert out is not None
     assert c.integral == 0.0
-    fast = make("nvts", {**_load("nvts_xmate7pro_safe").params.as_mapping()})
+    fast = make("nvts", {**asdict(_load("nvts_xmate7pro_safe").params)})
     out = fast.update(_sample(0, 0, 0.0), None)
     assert out is not None and out.saturated and out.normal_velocity_m_s == -0.02
     # In contact the integral works and the loop still reaches F_d, with less overshoot.
@@ -282,7 +283,7 @@ def test_every_yaml_loads_and_states_its_units() -> None:
     assert len(files) == 12
     for f in files:
         cfg = _load(f.stem)
-        p = cfg.params.as_mapping()
+        p = yaml.safe_load(f.read_text())["params"]  # what the file itself states
         assert p["velocity_unit"] == "m/s"
         assert p.get("max_normal_speed_m_s") is not None or "_safe" not in f.stem
         if cfg.type.startswith("nvts"):
