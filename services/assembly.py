@@ -13,14 +13,14 @@ from services.config.scenario import Scenario, load_scenario, rng_for
 from services.controller.core import ControllerCore
 from services.core import CORE_NAMES, ServiceCore
 from services.ft_sensor.core import FtSensorCore
-from services.plant.base import Plant
-from services.plant.core import PlantCore
-from services.robot_server.core import RobotServerCore
-from services.robot_server.kinematics import (
+from services.kinematics import (
     CartesianPointKinematics,
     Kinematics,
     PinocchioKinematics,
 )
+from services.plant.base import Plant
+from services.plant.core import PlantCore
+from services.robot_server.core import RobotServerCore
 
 __all__ = ["CORE_NAMES", "build_core", "build_cores", "build_plant", "core_factory"]
 

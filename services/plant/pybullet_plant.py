@@ -23,11 +23,11 @@ from typing import Any
 
 import numpy as np
 
+from services.kinematics import PinocchioKinematics
 from services.models import RobotModel
 from services.plant.base import Plant, PlantTruth
 from services.plant.disturbance import Disturbance
 from services.plant.environment import Environment
-from services.plant.kinematics import TcpKinematics
 from services.plant.pybullet_config import PlantConfig, SurfaceFrame, rot_between
 from services.plant.pybullet_truth import StepReads, contact_wrench, limit_flags
 from services.plant.quiet import c_stdio_silenced
@@ -69,7 +69,7 @@ class PyBulletPlant(Plant):
         self._dt = config.step_ns * 1e-9
         self.joint_names = robot.joint_names
         self._k = 0
-        self.kin = TcpKinematics(robot)
+        self.kin = PinocchioKinematics.from_model(robot)
         self._disturbance = Disturbance(
             config.disturbance, self._dt, rng if rng is not None else np.random.default_rng(0)
         )
@@ -188,7 +188,7 @@ class PyBulletPlant(Plant):
         else:
             # Under the home TCP: with a vertical tool the sphere centre at home is
             # the TCP + r z; the contact point is then r + h below it along -n.
-            p_home, r_home = self.kin.fk(np.array(self.robot.home_q))
+            p_home, r_home = self.kin.pose(np.array(self.robot.home_q))
             centre = p_home - self.robot.tip_radius_m * r_home[:, 2]
             cp = centre - (self.robot.tip_radius_m + self.config.start_height_m) * n
         if g.kind != "curved":
@@ -222,7 +222,7 @@ class PyBulletPlant(Plant):
         s = self.surface
         axis = -s.normal if self.config.tool_axis == "normal" else np.array([0.0, 0.0, -1.0])
         q_home = np.array(self.robot.home_q, dtype=float)
-        _, r_home = self.kin.fk(q_home)
+        _, r_home = self.kin.pose(q_home)
         rot = rot_between(r_home[:, 2], axis) @ r_home
         # Sphere centre on the normal line through the contact point, gap h.
         centre = s.contact_point + (r + self.config.start_height_m) * s.normal
@@ -239,7 +239,7 @@ class PyBulletPlant(Plant):
         turns the whole arm about the base z axis (checked on the model); for a
         6-DoF arm the result is the same solution branch as from ``q_home``.
         """
-        p_home, _ = self.kin.fk(q_home)
+        p_home, _ = self.kin.pose(q_home)
         dphi = math.atan2(target[1], target[0]) - math.atan2(p_home[1], p_home[0])
         dphi = math.atan2(math.sin(dphi), math.cos(dphi))
         if abs(dphi) < 1e-9 or math.hypot(p_home[0], p_home[1]) < 1e-6:
@@ -248,7 +248,7 @@ class PyBulletPlant(Plant):
         q[0] += dphi
         if not (self.kin.lower[0] <= q[0] <= self.kin.upper[0]):
             return q_home
-        p_turned, _ = self.kin.fk(q)
+        p_turned, _ = self.kin.pose(q)
         c, sn = math.cos(dphi), math.sin(dphi)
         expected = np.array(
             [c * p_home[0] - sn * p_home[1], sn * p_home[0] + c * p_home[1], p_home[2]]

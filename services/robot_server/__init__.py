@@ -3,9 +3,7 @@
 See ``docs/robot_server.md``.
 """
 
-from services.robot_server.config import RobotServerConfig, WorkspaceBox
-from services.robot_server.core import RobotServerCore
-from services.robot_server.kinematics import (
+from services.kinematics import (
     CartesianPointKinematics,
     IkConfig,
     Kinematics,
@@ -13,6 +11,8 @@ from services.robot_server.kinematics import (
     dls_inverse,
     scale_to_joint_limits,
 )
+from services.robot_server.config import RobotServerConfig, WorkspaceBox
+from services.robot_server.core import RobotServerCore
 from services.robot_server.server import VelocityShaper, clamp_twist, rate_limit
 
 __all__ = [

@@ -9,8 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from services.kinematics import IkConfig
 from services.links.config import LinkConfig
-from services.robot_server.kinematics import IkConfig
 
 __all__ = ["FORCE_LIMIT_SOURCES", "RobotServerConfig", "WorkspaceBox"]
 

@@ -26,9 +26,9 @@ from protocol import (
     WrenchSample,
 )
 from services.core import Outbound, ServiceCore
+from services.kinematics import DampedInverse, Kinematics, scale_to_joint_limits
 from services.links import Link
 from services.robot_server.config import RobotServerConfig
-from services.robot_server.kinematics import DampedInverse, Kinematics, scale_to_joint_limits
 from services.robot_server.server import (
     VelocityShaper,
     clamp_angular,

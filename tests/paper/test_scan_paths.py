@@ -17,7 +17,7 @@ import pytest
 
 from services.assembly import build_plant
 from services.config.scenario import Scenario, load_scenario
-from services.plant.kinematics import TcpKinematics
+from services.kinematics import PinocchioKinematics
 from services.plant.pybullet_plant import PyBulletPlant
 
 SCANS = [f"group{g}_{s}" for g in (2, 3) for s in ("flat", "slope", "curved")] + [
@@ -59,10 +59,10 @@ def test_scan_path_stays_in_the_workspace(name: str) -> None:
     assert isinstance(plant, PyBulletPlant)
     try:
         q = plant.truth().q.copy()
-        kin = TcpKinematics(plant.robot)
+        kin = PinocchioKinematics.from_model(plant.robot)
     finally:
         plant.close()
-    p0, _ = kin.fk(q)
+    p0, _ = kin.pose(q)
     v_scan = np.array(s.motion.tangential_velocity_m_s, dtype=float)
     dt = 0.05
     worst_sigma, worst_margin = math.inf, math.inf
@@ -71,13 +71,14 @@ def test_scan_path_stays_in_the_workspace(name: str) -> None:
         target = p0 + np.array([offset[0], offset[1], _surface_dz(s, offset)])
         v = v_scan.copy()
         v[2] = _surface_rate(s, offset, v_scan)
-        p, _ = kin.fk(q)
+        p, _ = kin.pose(q)
         twist = np.concatenate([v + 5.0 * (target - p), np.zeros(3)])
         q = q + kin.qdot_for_twist(q, twist) * dt
         sigma = float(np.linalg.svd(kin.jacobian(q), compute_uv=False)[-1])
         worst_sigma = min(worst_sigma, sigma)
         worst_margin = min(worst_margin, float(np.min(np.minimum(q - kin.lower, kin.upper - q))))
-        assert np.linalg.norm(kin.fk(q)[0] - target) < 1e-3, f"{name}: path lost at {i * dt:.1f} s"
+        assert np.linalg.norm(kin.pose(q)[0] - target) < 1e-3, \
+            f"{name}: path lost at {i * dt:.1f} s"
     assert worst_sigma >= MIN_SIGMA, f"{name}: sigma_min {worst_sigma:.3f} (singular pose)"
     assert worst_margin >= MIN_LIMIT_MARGIN_RAD, (
         f"{name}: joint limit margin {worst_margin:.3f} rad")

@@ -6,18 +6,21 @@ import numpy as np
 import pybullet as pb
 import pytest
 
+from services.kinematics import PinocchioKinematics
 from services.models import TCP_FRAME, RobotModel, robot_model, robot_names
 from services.plant.environment import Environment
-from services.plant.kinematics import TcpKinematics
 from services.plant.pybullet_plant import PlantConfig, PyBulletPlant
+
+#: A robot model and its kinematics.
+Arm = tuple[RobotModel, PinocchioKinematics]
 
 ROBOTS = ("ur5", "xmate7pro")
 
 
 @pytest.fixture(scope="module", params=ROBOTS)
-def arm(request: pytest.FixtureRequest) -> tuple[RobotModel, TcpKinematics]:
+def arm(request: pytest.FixtureRequest) -> Arm:
     model = robot_model(request.param)
-    return model, TcpKinematics(model)
+    return model, PinocchioKinematics.from_model(model)
 
 
 def test_names_and_unknown_robot() -> None:
@@ -26,7 +29,7 @@ def test_names_and_unknown_robot() -> None:
         robot_model("kuka")
 
 
-def test_urdf_is_cached_by_content(arm: tuple[RobotModel, TcpKinematics]) -> None:
+def test_urdf_is_cached_by_content(arm: Arm) -> None:
     model, _ = arm
     text = open(model.urdf_path).read()
     assert TCP_FRAME in text and "ft_sensor" in text
@@ -41,22 +44,22 @@ def test_urdf_is_cached_by_content(arm: tuple[RobotModel, TcpKinematics]) -> Non
 
 
 def test_home_pose_points_tool_down_and_is_not_singular(
-    arm: tuple[RobotModel, TcpKinematics],
+    arm: Arm,
 ) -> None:
     model, kin = arm
-    p, rot = kin.fk(np.array(model.home_q))
+    p, rot = kin.pose(np.array(model.home_q))
     np.testing.assert_allclose(rot[:, 2], [0.0, 0.0, -1.0], atol=1e-6)
     assert 0.3 < np.hypot(p[0], p[1]) < 0.7 and 0.1 < p[2] < 0.5
     sv = np.linalg.svd(kin.jacobian(np.array(model.home_q)), compute_uv=False)
     assert sv.min() > 0.1
     assert np.all(kin.lower < model.home_q) and np.all(np.array(model.home_q) < kin.upper)
     # The sensor frame is at the flange, the TCP tool_length_m along its z axis.
-    ps, rs = kin.fk(np.array(model.home_q), model.sensor_frame)
+    ps, rs = kin.pose(np.array(model.home_q), model.sensor_frame)
     np.testing.assert_allclose(p - ps, model.tool_length_m * rs[:, 2], atol=1e-12)
 
 
 def test_pybullet_and_pinocchio_forward_kinematics_agree(
-    arm: tuple[RobotModel, TcpKinematics],
+    arm: Arm,
 ) -> None:
     model, kin = arm
     plant = PyBulletPlant(model, Environment(), PlantConfig(start_height_m=0.05))
@@ -71,7 +74,7 @@ def test_pybullet_and_pinocchio_forward_kinematics_agree(
             plant.reset_configuration(q)
             t = plant.truth()
             np.testing.assert_array_equal(t.q, q)
-            p, rot = kin.fk(q)
+            p, rot = kin.pose(q)
             r_pb = np.array(pb.getMatrixFromQuaternion(t.tool_orientation_xyzw)).reshape(3, 3)
             worst_p = max(worst_p, float(np.abs(t.tool_position_m - p).max()))
             worst_r = max(worst_r, float(np.abs(r_pb - rot).max()))
@@ -81,7 +84,7 @@ def test_pybullet_and_pinocchio_forward_kinematics_agree(
         plant.close()
 
 
-def test_robot_model_validation(arm: tuple[RobotModel, TcpKinematics]) -> None:
+def test_robot_model_validation(arm: Arm) -> None:
     model, _ = arm
     with pytest.raises(ValueError, match="home_q"):
         RobotModel(model.name, model.urdf_path, (), model.joint_names, TCP_FRAME, "ft_sensor",

@@ -6,11 +6,14 @@ import numpy as np
 import pybullet as pb
 import pytest
 
+from services.kinematics import PinocchioKinematics
 from services.models import RobotModel, robot_model
 from services.plant.disturbance import DisturbanceConfig
 from services.plant.environment import Environment, Geometry, Material
-from services.plant.kinematics import TcpKinematics
 from services.plant.pybullet_plant import PlantConfig, PyBulletPlant
+
+#: A robot model and its kinematics.
+Arm = tuple[RobotModel, PinocchioKinematics]
 
 ROBOTS = ("ur5", "xmate7pro")
 #: Sliding speeds of the paper: flat / slope 5 (UR5) and 6.5 (Xmate) mm/s, curved 2 mm/s.
@@ -18,9 +21,9 @@ SPEED = {"flat": 0.005, "slope": 0.0065, "curved": 0.002}
 
 
 @pytest.fixture(scope="module", params=ROBOTS)
-def arm(request: pytest.FixtureRequest) -> tuple[RobotModel, TcpKinematics]:
+def arm(request: pytest.FixtureRequest) -> Arm:
     model = robot_model(request.param)
-    return model, TcpKinematics(model)
+    return model, PinocchioKinematics.from_model(model)
 
 
 def _env(kind: str, k_e: float, friction: float = 0.3) -> Environment:
@@ -37,7 +40,7 @@ def _tangent(normal: np.ndarray) -> np.ndarray:
     return t / np.linalg.norm(t)
 
 
-def _drive(plant: PyBulletPlant, kin: TcpKinematics, twist: np.ndarray) -> None:
+def _drive(plant: PyBulletPlant, kin: PinocchioKinematics, twist: np.ndarray) -> None:
     """What the robot server does, minimally: qdot = J+ v at the measured joints."""
     plant.set_joint_velocity_targets(kin.qdot_for_twist(plant.truth().q, twist))
     plant.step()
@@ -46,7 +49,7 @@ def _drive(plant: PyBulletPlant, kin: TcpKinematics, twist: np.ndarray) -> None:
 @pytest.mark.parametrize("kind", ["flat", "slope", "curved"])
 @pytest.mark.parametrize("k_e", [1e3, 1e4, 1e5])
 def test_force_is_k_e_times_penetration_while_sliding(
-    arm: tuple[RobotModel, TcpKinematics], kind: str, k_e: float
+    arm: Arm, kind: str, k_e: float
 ) -> None:
     model, kin = arm
     pen = 10.0 / k_e  # about 10 N, the paper's desired force
@@ -72,7 +75,7 @@ def test_force_is_k_e_times_penetration_while_sliding(
         plant.close()
 
 
-def test_cartesian_velocity_tracking_in_contact(arm: tuple[RobotModel, TcpKinematics]) -> None:
+def test_cartesian_velocity_tracking_in_contact(arm: Arm) -> None:
     model, kin = arm
     plant = PyBulletPlant(model, _env("flat", 5e3), PlantConfig(start_height_m=-0.002))
     try:
@@ -93,7 +96,7 @@ def test_cartesian_velocity_tracking_in_contact(arm: tuple[RobotModel, TcpKinema
         plant.close()
 
 
-def _record(model: RobotModel, kin: TcpKinematics, seed: int, n: int = 150) -> list[bytes]:
+def _record(model: RobotModel, kin: PinocchioKinematics, seed: int, n: int = 150) -> list[bytes]:
     cfg = PlantConfig(
         start_height_m=0.001,
         disturbance=DisturbanceConfig(enabled=True, sine_amplitude_N=(1.0,),
@@ -115,7 +118,7 @@ def _record(model: RobotModel, kin: TcpKinematics, seed: int, n: int = 150) -> l
     return out
 
 
-def test_same_seed_gives_bit_identical_truth(arm: tuple[RobotModel, TcpKinematics]) -> None:
+def test_same_seed_gives_bit_identical_truth(arm: Arm) -> None:
     model, kin = arm
     a = _record(model, kin, 11)
     b = _record(model, kin, 11)
@@ -198,7 +201,7 @@ def test_vibration_moves_the_tool_and_is_in_the_wrench() -> None:
 
 
 def test_sensor_and_base_wrenches_are_the_same_wrench(
-    arm: tuple[RobotModel, TcpKinematics],
+    arm: Arm,
 ) -> None:
     model, kin = arm
     plant = PyBulletPlant(model, _env("slope", 8e3), PlantConfig(start_height_m=-0.001))
@@ -207,8 +210,8 @@ def test_sensor_and_base_wrenches_are_the_same_wrench(
         for _ in range(150):
             _drive(plant, kin, v)
         t = plant.truth()
-        p_tcp, _ = kin.fk(t.q)
-        p_s, r_s = kin.fk(t.q, model.sensor_frame)
+        p_tcp, _ = kin.pose(t.q)
+        p_s, r_s = kin.pose(t.q, model.sensor_frame)
         f, tau_tcp = t.wrench_base[:3], t.wrench_base[3:]
         np.testing.assert_allclose(p_tcp, t.tool_position_m, atol=1e-6)
         np.testing.assert_allclose(t.wrench_sensor[:3], r_s.T @ f, atol=1e-6)
@@ -293,7 +296,7 @@ def test_config_validation() -> None:
         plant.close()
 
 
-def test_step_trace_is_the_truth_s_wrench_and_flags(arm: tuple[RobotModel, TcpKinematics]) -> None:
+def test_step_trace_is_the_truth_s_wrench_and_flags(arm: Arm) -> None:
     """Between published truths the core reads step_trace(), not truth(): same bits."""
     model, kin = arm
     cfg = PlantConfig(start_height_m=0.001, disturbance=DisturbanceConfig(

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from protocol import JointTargets, RobotState
+from services.kinematics import DampedInverse
 from services.models import robot_model
 from services.robot_server import IkConfig, PinocchioKinematics, dls_inverse
 from services.robot_server.core import _joint_targets, _restamped, _robot_state
-from services.robot_server.kinematics import DampedInverse
 from services.robot_server.server import clamp_twist, quat_integrate, rotation_error
 
 

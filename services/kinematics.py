@@ -1,4 +1,10 @@
-"""Kinematics of the emulated robot and the Cartesian-to-joint velocity inverse.
+"""Kinematics of the emulated robot: the one module both the plant and the robot server use.
+
+The plant places the arm at its start with :meth:`PinocchioKinematics.ik`; the
+robot server turns twists into joint velocities with the same class (one URDF,
+one pinocchio model, one set of frames), so the two cannot disagree on where the
+tool is. A lower layer than both (``services/kinematics.py``, layer 2 beside the
+cores, importing none of them).
 
 A :class:`Kinematics` gives the tool (TCP) pose and its Jacobian in the
 ``LOCAL_WORLD_ALIGNED`` convention: the rows are the TCP's linear velocity
@@ -33,11 +39,16 @@ __all__ = [
     "CartesianPointKinematics",
     "DampedInverse",
     "IkConfig",
+    "IkError",
     "Kinematics",
     "PinocchioKinematics",
     "dls_inverse",
     "scale_to_joint_limits",
 ]
+
+
+class IkError(RuntimeError):
+    """Inverse kinematics (:meth:`PinocchioKinematics.ik`) did not converge."""
 
 
 @dataclass(frozen=True)
@@ -321,8 +332,22 @@ class PinocchioKinematics(Kinematics):
     def from_model(cls, model: RobotModel,
                    velocity_limits: Sequence[float] | None = None) -> PinocchioKinematics:
         """Kinematics of a :class:`services.models.RobotModel` (arm + tool, TCP frame)."""
-        return cls(model.urdf_path, model.package_dirs, model.tcp_frame, model.joint_names,
-                   velocity_limits)
+        kin = cls(model.urdf_path, model.package_dirs, model.tcp_frame, model.joint_names,
+                  velocity_limits)
+        if not kin.model.existFrame(model.sensor_frame):
+            raise ValueError(f"sensor_frame: {model.sensor_frame!r} is not a frame of "
+                             f"{model.urdf_path}")
+        return kin
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Joint position lower limits of the URDF (rad or m)."""
+        return np.array(self.model.lowerPositionLimit)
+
+    @property
+    def upper(self) -> np.ndarray:
+        """Joint position upper limits of the URDF (rad or m)."""
+        return np.array(self.model.upperPositionLimit)
 
     def _q(self, q: np.ndarray) -> np.ndarray:
         arr = np.asarray(q, dtype=float)
@@ -367,3 +392,86 @@ class PinocchioKinematics(Kinematics):
     def orientation_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         jac, xyzquat = self._jacobian_and_xyzquat(q)
         return xyzquat[3:], jac
+
+    # -- placing the arm (the plant's start, tests driving the arm) --------------------
+    def pose(self, q: np.ndarray, frame: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(position (3,), rotation matrix (3, 3)) of the TCP (or ``frame``), base frame."""
+        model = self.model
+        if frame is None:
+            fid = self._fid
+        elif model.existFrame(frame):
+            fid = model.getFrameId(frame)
+        else:
+            raise ValueError(f"frame: {frame!r} is not a frame of the model")
+        self._pin.framesForwardKinematics(model, self._data, np.asarray(q, dtype=float))
+        m = self._data.oMf[fid]
+        return np.array(m.translation), np.array(m.rotation)
+
+    def _ik_jacobian(self, q: np.ndarray) -> np.ndarray:
+        # The plant's start has always been solved with these calls (joint Jacobians,
+        # then the frame's): the same bits as before the modules were merged.
+        pin = self._pin
+        q = np.asarray(q, dtype=float)
+        pin.computeJointJacobians(self.model, self._data, q)
+        pin.updateFramePlacements(self.model, self._data)
+        return np.array(pin.getFrameJacobian(self.model, self._data, self._fid,
+                                             pin.LOCAL_WORLD_ALIGNED))
+
+    def qdot_for_twist(self, q: np.ndarray, twist: np.ndarray) -> np.ndarray:
+        """Joint velocities giving TCP ``twist`` (base frame), undamped: solve (6-DoF) or
+        min-norm (tests that drive the arm as a robot server would)."""
+        j = self._ik_jacobian(q)
+        v = np.asarray(twist, dtype=float)
+        if j.shape[1] == 6:
+            return np.asarray(np.linalg.solve(j, v))
+        return np.asarray(j.T @ np.linalg.solve(j @ j.T, v))
+
+    def ik(
+        self,
+        position: np.ndarray,
+        rotation: np.ndarray,
+        q0: np.ndarray,
+        *,
+        max_iter: int = 500,
+        tol: float = 1e-10,
+        damping: float = 1e-10,
+    ) -> np.ndarray:
+        """A configuration near ``q0`` whose TCP has ``position`` and ``rotation``.
+
+        Damped Gauss-Newton on the SE(3) log error; for redundant arms the null-space
+        step pulls toward ``q0`` so the solution stays in the same comfortable pose.
+        Raises :class:`IkError` if it does not converge in ``max_iter`` steps or
+        leaves the joint limits.
+        """
+        pin = self._pin
+        target = pin.SE3(np.asarray(rotation, dtype=float), np.asarray(position, dtype=float))
+        q0 = np.asarray(q0, dtype=float)
+        q = q0.copy()
+        nq = self.model.nq
+        err = np.inf
+        for _ in range(max_iter):
+            pin.framesForwardKinematics(self.model, self._data, q)
+            cur = self._data.oMf[self._fid]
+            # Error in the LOCAL_WORLD_ALIGNED sense: translation in base axes, rotation
+            # as a base-frame rotation vector.
+            e_lin = target.translation - cur.translation
+            e_ang = pin.log3(target.rotation @ cur.rotation.T)
+            e = np.concatenate([e_lin, e_ang])
+            err = float(np.linalg.norm(e))
+            if err < tol:
+                break
+            j = self._ik_jacobian(q)
+            jjt = j @ j.T + damping * np.eye(6)
+            dq = j.T @ np.linalg.solve(jjt, e)
+            # The null-space pull only while far: near the solution it would keep
+            # stirring the task error and stall the quadratic convergence.
+            if nq > 6 and err > 1e-6:
+                null = np.eye(nq) - j.T @ np.linalg.solve(jjt, j)
+                dq += null @ (0.1 * (q0 - q))
+            q = q + dq
+        if err >= tol:
+            raise IkError(f"IK did not converge: error {err:.3g} after {max_iter} iterations")
+        lower, upper = self.lower, self.upper
+        if np.any(q < lower - 1e-9) or np.any(q > upper + 1e-9):
+            raise IkError(f"IK solution {np.round(q, 4).tolist()} leaves the joint limits")
+        return q
