@@ -1,6 +1,7 @@
 """Runtimes that drive service cores: in-process (the reference), lockstep, realtime.
 
-See ``docs/runtimes.md``. Zenoh is configured only in :mod:`.zenoh_session`;
+See ``docs/runtimes.md``. The same-instant rules all three follow are coded once,
+in :mod:`.schedule`. Zenoh is configured only in :mod:`.zenoh_session`;
 :mod:`.host` is what the two networked hosts share, :mod:`.service` the child
 side of ``forcehil service NAME``.
 """
