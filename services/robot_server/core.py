@@ -28,6 +28,7 @@ from protocol import (
     WrenchSample,
 )
 from services.core import Outbound, ServiceCore
+from services.kinematics import DampedInverse, Kinematics, scale_to_joint_limits
 from services.links import Link
 from services.robot_server.config import OperatorConfig, RobotServerConfig
 from services.robot_server.fast import (
@@ -38,7 +39,6 @@ from services.robot_server.fast import (
     _restamped,
     _robot_state,
 )
-from services.robot_server.kinematics import DampedInverse, Kinematics, scale_to_joint_limits
 from services.robot_server.server import (
     VelocityShaper,
     clamp_angular,

@@ -23,6 +23,10 @@ __all__ = ["EXIT_BAD_SPEC", "EXIT_FAILED", "check_controller_command", "default_
 
 EXIT_FAILED = 1
 EXIT_BAD_SPEC = 2
+#: check-controller: longest wait for the rig's wrench to be subscribed (a Zenoh controller;
+#: a ROS 2 node behind the bridge).
+START_TIMEOUT_S = 20.0
+ROS2_START_TIMEOUT_S = 60.0
 
 
 def default_runtime(controller_cmd: str | None) -> str:
@@ -47,6 +51,15 @@ def suite_command(args: argparse.Namespace) -> int:
         print(f"forcehil suite: error: {exc}", file=sys.stderr)
         return EXIT_BAD_SPEC
     controller = getattr(args, "controller", None)
+    ros2 = getattr(args, "ros2_controller", None)
+    if ros2 is not None:
+        why = _ros2_problem(controller)
+        if why:
+            print(f"forcehil suite: {why}", file=sys.stderr)
+            return EXIT_BAD_SPEC
+        from services.ros2 import bridged_command
+
+        controller = bridged_command(ros2)
     # Optional arguments the parser may grow (--runtime, --set, --duration, --jobs);
     # read defensively so this function works with today's parser.
     runtime = getattr(args, "runtime", None) or default_runtime(controller)
@@ -110,10 +123,37 @@ def _write_partial(partial: SuiteResult, out: Path, printer: LinePrinter) -> Non
           f"wrote the partial report {paths['md']}, {paths['json']}", file=sys.stderr)
 
 
+def _ros2_problem(controller: str | None) -> str | None:
+    """Why ``--ros2-controller`` cannot run here (None: it can)."""
+    if controller is not None:
+        return "--controller and --ros2-controller: one controller"
+    from services.ros2 import rclpy_missing
+
+    return rclpy_missing()
+
+
 def check_controller_command(args: argparse.Namespace) -> int:
     from services.apps.suite.conformance import check_controller, format_report
 
-    report = check_controller(args.cmd, scenario=args.scenario,
-                              budget_ms=getattr(args, "budget_ms", None))
+    cmd = args.cmd
+    ros2 = getattr(args, "ros2_controller", None)
+    if (cmd is None) == (ros2 is None):
+        print("forcehil check-controller: give CMD or --ros2-controller CMD (one)",
+              file=sys.stderr)
+        return EXIT_BAD_SPEC
+    if ros2 is not None:
+        why = _ros2_problem(None)
+        if why:
+            print(f"forcehil check-controller: {why}", file=sys.stderr)
+            return EXIT_BAD_SPEC
+        from services.ros2 import bridged_command
+
+        cmd = bridged_command(ros2, args.scenario)
+    # The bridge subscribes to the rig once the node has subscribed on ROS 2: its start-up
+    # (rclpy, DDS discovery) and its own bounded wait for the node come first.
+    report = check_controller(cmd, scenario=args.scenario,
+                              budget_ms=getattr(args, "budget_ms", None),
+                              start_timeout_s=ROS2_START_TIMEOUT_S if ros2 is not None
+                              else START_TIMEOUT_S)
     print(format_report(report))
     return 0 if report.passed else EXIT_FAILED
