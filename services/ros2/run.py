@@ -8,6 +8,7 @@ import threading
 from typing import Any
 
 from services.config.scenario import Scenario
+from services.launch.control import UnlockUnanswered, request_unlock
 from services.models import robot_model
 from services.ros2.launch import BRIDGE_TOKEN
 from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S
@@ -25,12 +26,8 @@ def unlock_via(session: Any, rig: str) -> tuple[bool, str]:
     """The rig's protective-stop unlock (``forcehil/<rig>/robot/unlock``), as
     ``(accepted, reason)`` for ``std_srvs/Trigger``."""
     try:
-        from services.launch.control import request_unlock  # type: ignore[attr-defined]
-    except ImportError:
-        return False, "this forcehil build has no unlock (services.launch.control.request_unlock)"
-    try:
         reply = request_unlock(session, rig)
-    except Exception as exc:  # no answer, no robot server: the caller gets the reason
+    except UnlockUnanswered as exc:  # no robot server answered: the caller gets the reason
         return False, f"unlock failed: {exc}"
     return bool(reply.accepted), str(reply.reason)
 
