@@ -8,6 +8,7 @@ same seeds.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 from services.config.scenario import Scenario, load_scenario, rng_for
 from services.controller.core import ControllerCore
@@ -27,7 +28,7 @@ __all__ = ["CORE_NAMES", "build_core", "build_cores", "build_plant", "core_facto
 
 
 def build_plant(s: Scenario) -> Plant:
-    """The physics world of ``s`` (PyBullet arm or the paper's 1-D model)."""
+    """The physics world of ``s`` (the arm in PyBullet or MuJoCo, or the paper's 1-D model)."""
     if s.plant == "spring1d":
         from services.plant.spring1d import Spring1DConfig, Spring1DPlant
 
@@ -40,9 +41,18 @@ def build_plant(s: Scenario) -> Plant:
             T_R_s=0.0,
         ))
     from services.models import robot_model
-    from services.plant.pybullet_plant import PlantConfig, PyBulletPlant
+    from services.plant.pybullet_config import PlantConfig
 
-    return PyBulletPlant(
+    arm: Callable[..., Plant]
+    if s.plant == "mujoco":
+        from services.plant.mujoco_plant import MuJoCoPlant
+
+        arm = MuJoCoPlant
+    else:
+        from services.plant.pybullet_plant import PyBulletPlant
+
+        arm = PyBulletPlant
+    return arm(
         robot_model(s.robot.model),
         s.environment,
         PlantConfig(

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import importlib.util
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -51,7 +52,7 @@ __all__ = [
 #: Longest physics step accepted (ms): a coarser plant cannot resolve a contact.
 MAX_PHYSICS_STEP_MS = 100.0
 
-PlantKind = Literal["pybullet", "spring1d"]
+PlantKind = Literal["pybullet", "mujoco", "spring1d"]
 
 
 def config_dir() -> Path:
@@ -181,7 +182,8 @@ class Scenario:
 
     name: scenario name (the file's stem unless given).
     robot, environment, controller: the parts (names resolved from configs/).
-    plant: ``pybullet`` (the arm) or ``spring1d`` (the paper's 1-D model).
+    plant: ``pybullet`` (the arm, the default), ``mujoco`` (the same arm in MuJoCo:
+        the ``mujoco`` extra) or ``spring1d`` (the paper's 1-D model).
     links: latency models of the three network links.
     motion: start height and scan velocity.
     desired_force_N: F_d.
@@ -253,6 +255,9 @@ class Scenario:
                     f"links.{name}.delay_ms: {link.delay_ms} ms is below one physics step "
                     f"({self.physics_step_ms} ms): nothing on a network is instantaneous"
                 )
+        if self.plant == "mujoco" and importlib.util.find_spec("mujoco") is None:
+            raise ValueError("plant: mujoco needs the mujoco package, which is not installed: "
+                             "`uv sync --extra mujoco` (scripts/setup.sh installs it)")
         off = self.dome_top_offset_m
         if len(off) != 2 or not all(math.isfinite(v) for v in off):
             raise ValueError(f"dome_top_offset_m: {list(off)} must be 2 finite values (x, y, m)")

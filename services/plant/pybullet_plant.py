@@ -24,11 +24,10 @@ from typing import Any
 import numpy as np
 
 from services.models import RobotModel
-from services.plant.base import Plant, PlantTruth
-from services.plant.disturbance import Disturbance
+from services.plant.arm import ArmPlant, initial_q, surface_frame
+from services.plant.base import PlantTruth
 from services.plant.environment import Environment
-from services.plant.kinematics import TcpKinematics
-from services.plant.pybullet_config import PlantConfig, SurfaceFrame, rot_between
+from services.plant.pybullet_config import PlantConfig, SurfaceFrame
 from services.plant.pybullet_truth import StepReads, contact_wrench, limit_flags
 from services.plant.quiet import c_stdio_silenced
 
@@ -49,7 +48,7 @@ def _quat_to_matrix(q: Any) -> np.ndarray:
 
 
 
-class PyBulletPlant(Plant):
+class PyBulletPlant(ArmPlant):
     """An arm with the tool against a surface, in its own DIRECT PyBullet server.
 
     rng: the only randomness (the vibration noise); unused when that is off.
@@ -62,17 +61,8 @@ class PyBulletPlant(Plant):
         config: PlantConfig | None = None,
         rng: np.random.Generator | None = None,
     ):
-        self.robot = robot
-        self.environment = environment
-        self.config = config = config if config is not None else PlantConfig()
-        self.step_ns = config.step_ns
-        self._dt = config.step_ns * 1e-9
-        self.joint_names = robot.joint_names
-        self._k = 0
-        self.kin = TcpKinematics(robot)
-        self._disturbance = Disturbance(
-            config.disturbance, self._dt, rng if rng is not None else np.random.default_rng(0)
-        )
+        super().__init__(robot, environment, config, rng)
+        config = self.config
         with c_stdio_silenced():  # it prints "argv[0]=" on connect
             self._client: BulletClient | None = BulletClient(connection_mode=pb.DIRECT)
         self._cid: int = self._client._client
@@ -133,7 +123,7 @@ class PyBulletPlant(Plant):
         self._tip_centre_local = np.array([0.0, 0.0, robot.tool_length_m - robot.tip_radius_m])
         self._tip_centre_local_list = self._tip_centre_local.tolist()
 
-        self.surface = self._surface_frame()
+        self.surface = surface_frame(robot, self.kin, env, cfg)
         self._surface_id = self._make_surface()
         # Only the tool tip touches the surface: the contact sum is then the tool's
         # wrench, and an arm link grazing the patch cannot add hidden forces.
@@ -156,7 +146,7 @@ class PyBulletPlant(Plant):
         )
         # Motors of the non-actuated (fixed) joints are irrelevant; the actuated ones
         # start at the IK configuration with the reference equal to it.
-        q0 = self._initial_q()
+        q0 = initial_q(robot, self.kin, self.surface, cfg)
         for j, qj in zip(self._joints, q0, strict=True):
             c.resetJointState(self._robot_id, j, float(qj), 0.0)
         # Per-step state as Python float lists (see step()).
@@ -176,34 +166,6 @@ class PyBulletPlant(Plant):
             raise RuntimeError("the plant is closed")
         return self._client
 
-    def _surface_frame(self) -> SurfaceFrame:
-        g = self.environment.geometry
-        if g.kind == "slope":
-            a = math.radians(g.angle_deg)
-            n = np.array([-math.sin(a), 0.0, math.cos(a)])
-        else:
-            n = np.array([0.0, 0.0, 1.0])
-        if self.config.contact_point_m is not None:
-            cp = np.array(self.config.contact_point_m, dtype=float)
-        else:
-            # Under the home TCP: with a vertical tool the sphere centre at home is
-            # the TCP + r z; the contact point is then r + h below it along -n.
-            p_home, r_home = self.kin.fk(np.array(self.robot.home_q))
-            centre = p_home - self.robot.tip_radius_m * r_home[:, 2]
-            cp = centre - (self.robot.tip_radius_m + self.config.start_height_m) * n
-        if g.kind != "curved":
-            return SurfaceFrame(g.kind, cp, n)
-        d = np.array([*self.config.dome_top_offset_m, 0.0])
-        d2 = float(d @ d)
-        if d2 > (0.5 * g.radius_m) ** 2:
-            raise ValueError(f"dome_top_offset_m: {math.sqrt(d2):.3f} m is more than half the "
-                             f"dome's radius ({g.radius_m} m) from the contact point")
-        # The top sits above the contact point by R - sqrt(R^2 - d^2), so the sphere
-        # still passes through cp; the normal there points away from the top.
-        top = cp + d + (g.radius_m - math.sqrt(g.radius_m**2 - d2)) * n
-        centre = top - g.radius_m * n
-        return SurfaceFrame(g.kind, cp, (cp - centre) / g.radius_m, g.radius_m, centre)
-
     def _make_surface(self) -> int:
         c, g, s = self._bullet, self.environment.geometry, self.surface
         if g.kind == "curved":
@@ -217,53 +179,7 @@ class PyBulletPlant(Plant):
         pos = s.contact_point - 0.5 * g.thickness_m * s.normal
         return int(c.createMultiBody(0.0, shape, -1, pos.tolist(), orn))
 
-    def _initial_q(self) -> np.ndarray:
-        r = self.robot.tip_radius_m
-        s = self.surface
-        axis = -s.normal if self.config.tool_axis == "normal" else np.array([0.0, 0.0, -1.0])
-        q_home = np.array(self.robot.home_q, dtype=float)
-        _, r_home = self.kin.fk(q_home)
-        rot = rot_between(r_home[:, 2], axis) @ r_home
-        # Sphere centre on the normal line through the contact point, gap h.
-        centre = s.contact_point + (r + self.config.start_height_m) * s.normal
-        target = centre + r * axis
-        return self.kin.ik(target, rot, self._seed_toward(target, q_home))
-
-    def _seed_toward(self, target: np.ndarray, q_home: np.ndarray) -> np.ndarray:
-        """``q_home`` with the base joint turned by the azimuth from the home TCP to
-        ``target``: the arm keeps its home shape, faced toward the work.
-
-        A contact point far to the side of the home pose (e.g. a scan path placed
-        across the arm's reach rather than along it, docs/plant.md) is out of the
-        local IK's reach from ``q_home`` itself. Only applied when the first joint
-        turns the whole arm about the base z axis (checked on the model); for a
-        6-DoF arm the result is the same solution branch as from ``q_home``.
-        """
-        p_home, _ = self.kin.fk(q_home)
-        dphi = math.atan2(target[1], target[0]) - math.atan2(p_home[1], p_home[0])
-        dphi = math.atan2(math.sin(dphi), math.cos(dphi))
-        if abs(dphi) < 1e-9 or math.hypot(p_home[0], p_home[1]) < 1e-6:
-            return q_home
-        q = q_home.copy()
-        q[0] += dphi
-        if not (self.kin.lower[0] <= q[0] <= self.kin.upper[0]):
-            return q_home
-        p_turned, _ = self.kin.fk(q)
-        c, sn = math.cos(dphi), math.sin(dphi)
-        expected = np.array(
-            [c * p_home[0] - sn * p_home[1], sn * p_home[0] + c * p_home[1], p_home[2]]
-        )
-        return q if float(np.linalg.norm(p_turned - expected)) < 1e-9 else q_home
-
     # -- Plant interface ---------------------------------------------------------
-    @property
-    def sim_ns(self) -> int:
-        return self._k * self.step_ns
-
-    @property
-    def disturbance(self) -> Disturbance:
-        return self._disturbance
-
     def set_joint_velocity_targets(self, qdot: np.ndarray) -> None:
         q = np.asarray(qdot, dtype=float)
         if q.shape != (len(self._joints),):

@@ -1,4 +1,4 @@
-"""The PyBullet arm and the paper's 1-D model agree on the contact force.
+"""The PyBullet and MuJoCo arms and the paper's 1-D model agree on the contact force.
 
 The same speedl command history (press down at 2 mm/s, then hold) goes through
 the same robot server into each plant; once settled the forces match within 2%.
@@ -13,6 +13,7 @@ from services.assembly import build_core
 from services.config.scenario import load_scenario
 from services.core import Outbound, ServiceCore
 from services.runtime.inprocess import run_inprocess
+from tests.support.tools import require_module
 
 
 class PressThenHold(ServiceCore):
@@ -59,6 +60,7 @@ def settled_force(plant: str, k_e: float) -> float:
 
     run_inprocess(cores, s.duration_ns, sink, rig=s.rig)
     cores[0].plant.close()  # type: ignore[attr-defined]
+    print(f"{plant} k_e {k_e:g}: settled F_z {last[0].wrench_base[2]:.5f} N")
     return last[0].wrench_base[2]
 
 
@@ -68,5 +70,14 @@ def test_pybullet_and_spring1d_agree_within_2_percent(k_e: float) -> None:
     f_1d = settled_force("spring1d", k_e)
     # 2 s at 2 mm/s from 1 mm above: ~3 mm of penetration once the lag has settled
     # (less by what the server's stop ramp trims off the lag's tail)
+    assert f_1d == pytest.approx(k_e * 0.003, rel=0.1)
+    assert f_arm == pytest.approx(f_1d, rel=0.02)
+
+
+@pytest.mark.parametrize("k_e", [2e3, 1e4])
+def test_mujoco_and_spring1d_agree_within_2_percent(k_e: float) -> None:
+    require_module("mujoco", "uv sync --extra mujoco (bash scripts/setup.sh installs it)")
+    f_arm = settled_force("mujoco", k_e)
+    f_1d = settled_force("spring1d", k_e)
     assert f_1d == pytest.approx(k_e * 0.003, rel=0.1)
     assert f_arm == pytest.approx(f_1d, rel=0.02)

@@ -1,4 +1,8 @@
-"""The PyBullet plant: contact force, tracking, determinism, limits, vibration, frames."""
+"""The arm plants: contact force, tracking, determinism, limits, vibration, frames.
+
+The checks both engines must pass take the ``plant_cls`` fixture (PyBullet, and
+MuJoCo when its extra is installed); tests/plant/test_mujoco_plant.py has MuJoCo's own.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +11,7 @@ import pybullet as pb
 import pytest
 
 from services.models import RobotModel, robot_model
+from services.plant.arm import ArmPlant
 from services.plant.disturbance import DisturbanceConfig
 from services.plant.environment import Environment, Geometry, Material
 from services.plant.kinematics import TcpKinematics
@@ -15,6 +20,18 @@ from services.plant.pybullet_plant import PlantConfig, PyBulletPlant
 ROBOTS = ("ur5", "xmate7pro")
 #: Sliding speeds of the paper: flat / slope 5 (UR5) and 6.5 (Xmate) mm/s, curved 2 mm/s.
 SPEED = {"flat": 0.005, "slope": 0.0065, "curved": 0.002}
+
+
+@pytest.fixture(params=["pybullet", "mujoco"])
+def plant_cls(request: pytest.FixtureRequest) -> type[ArmPlant]:
+    if request.param == "pybullet":
+        return PyBulletPlant
+    from tests.support.tools import require_module
+
+    require_module("mujoco", "uv sync --extra mujoco (bash scripts/setup.sh installs it)")
+    from services.plant.mujoco_plant import MuJoCoPlant
+
+    return MuJoCoPlant
 
 
 @pytest.fixture(scope="module", params=ROBOTS)
@@ -37,7 +54,7 @@ def _tangent(normal: np.ndarray) -> np.ndarray:
     return t / np.linalg.norm(t)
 
 
-def _drive(plant: PyBulletPlant, kin: TcpKinematics, twist: np.ndarray) -> None:
+def _drive(plant: ArmPlant, kin: TcpKinematics, twist: np.ndarray) -> None:
     """What the robot server does, minimally: qdot = J+ v at the measured joints."""
     plant.set_joint_velocity_targets(kin.qdot_for_twist(plant.truth().q, twist))
     plant.step()
@@ -46,11 +63,11 @@ def _drive(plant: PyBulletPlant, kin: TcpKinematics, twist: np.ndarray) -> None:
 @pytest.mark.parametrize("kind", ["flat", "slope", "curved"])
 @pytest.mark.parametrize("k_e", [1e3, 1e4, 1e5])
 def test_force_is_k_e_times_penetration_while_sliding(
-    arm: tuple[RobotModel, TcpKinematics], kind: str, k_e: float
+    arm: tuple[RobotModel, TcpKinematics], kind: str, k_e: float, plant_cls: type[ArmPlant]
 ) -> None:
     model, kin = arm
     pen = 10.0 / k_e  # about 10 N, the paper's desired force
-    plant = PyBulletPlant(model, _env(kind, k_e), PlantConfig(start_height_m=-pen))
+    plant = plant_cls(model, _env(kind, k_e), PlantConfig(start_height_m=-pen))
     try:
         v = np.concatenate([SPEED[kind] * _tangent(plant.surface.normal), np.zeros(3)])
         ratios = []
@@ -72,9 +89,11 @@ def test_force_is_k_e_times_penetration_while_sliding(
         plant.close()
 
 
-def test_cartesian_velocity_tracking_in_contact(arm: tuple[RobotModel, TcpKinematics]) -> None:
+def test_cartesian_velocity_tracking_in_contact(
+    arm: tuple[RobotModel, TcpKinematics], plant_cls: type[ArmPlant]
+) -> None:
     model, kin = arm
-    plant = PyBulletPlant(model, _env("flat", 5e3), PlantConfig(start_height_m=-0.002))
+    plant = plant_cls(model, _env("flat", 5e3), PlantConfig(start_height_m=-0.002))
     try:
         for _ in range(50):
             _drive(plant, kin, np.zeros(6))
@@ -93,13 +112,14 @@ def test_cartesian_velocity_tracking_in_contact(arm: tuple[RobotModel, TcpKinema
         plant.close()
 
 
-def _record(model: RobotModel, kin: TcpKinematics, seed: int, n: int = 150) -> list[bytes]:
+def _record(plant_cls: type[ArmPlant], model: RobotModel, kin: TcpKinematics, seed: int,
+            n: int = 150) -> list[bytes]:
     cfg = PlantConfig(
         start_height_m=0.001,
         disturbance=DisturbanceConfig(enabled=True, sine_amplitude_N=(1.0,),
                                       sine_frequency_Hz=(20.0,), noise_std_N=(0.2, 0.2, 0.65)),
     )
-    plant = PyBulletPlant(model, _env("curved", 1.2e4), cfg, np.random.default_rng(seed))
+    plant = plant_cls(model, _env("curved", 1.2e4), cfg, np.random.default_rng(seed))
     out = []
     try:
         v = np.array([0.002, 0.0, -0.01, 0.0, 0.0, 0.0])
@@ -115,18 +135,20 @@ def _record(model: RobotModel, kin: TcpKinematics, seed: int, n: int = 150) -> l
     return out
 
 
-def test_same_seed_gives_bit_identical_truth(arm: tuple[RobotModel, TcpKinematics]) -> None:
+def test_same_seed_gives_bit_identical_truth(
+    arm: tuple[RobotModel, TcpKinematics], plant_cls: type[ArmPlant]
+) -> None:
     model, kin = arm
-    a = _record(model, kin, 11)
-    b = _record(model, kin, 11)
-    c = _record(model, kin, 12)
+    a = _record(plant_cls, model, kin, 11)
+    b = _record(plant_cls, model, kin, 11)
+    c = _record(plant_cls, model, kin, 12)
     assert a == b
     assert a != c
 
 
-def test_position_and_velocity_limits_are_respected_and_reported() -> None:
+def test_position_and_velocity_limits_are_respected_and_reported(plant_cls: type[ArmPlant]) -> None:
     model = robot_model("xmate7pro")
-    plant = PyBulletPlant(model, _env("flat", 5e3), PlantConfig(start_height_m=0.1))
+    plant = plant_cls(model, _env("flat", 5e3), PlantConfig(start_height_m=0.1))
     try:
         assert not any(plant.truth().at_position_limit)
         qdot = np.zeros(7)
@@ -198,10 +220,10 @@ def test_vibration_moves_the_tool_and_is_in_the_wrench() -> None:
 
 
 def test_sensor_and_base_wrenches_are_the_same_wrench(
-    arm: tuple[RobotModel, TcpKinematics],
+    arm: tuple[RobotModel, TcpKinematics], plant_cls: type[ArmPlant]
 ) -> None:
     model, kin = arm
-    plant = PyBulletPlant(model, _env("slope", 8e3), PlantConfig(start_height_m=-0.001))
+    plant = plant_cls(model, _env("slope", 8e3), PlantConfig(start_height_m=-0.001))
     try:
         v = np.concatenate([0.005 * _tangent(plant.surface.normal), np.zeros(3)])
         for _ in range(150):
@@ -293,13 +315,15 @@ def test_config_validation() -> None:
         plant.close()
 
 
-def test_step_trace_is_the_truth_s_wrench_and_flags(arm: tuple[RobotModel, TcpKinematics]) -> None:
+def test_step_trace_is_the_truth_s_wrench_and_flags(
+    arm: tuple[RobotModel, TcpKinematics], plant_cls: type[ArmPlant]
+) -> None:
     """Between published truths the core reads step_trace(), not truth(): same bits."""
     model, kin = arm
     cfg = PlantConfig(start_height_m=0.001, disturbance=DisturbanceConfig(
         enabled=True, sine_amplitude_N=(1.0,), sine_frequency_Hz=(20.0,),
         noise_std_N=(0.2, 0.2, 0.65)))
-    plant = PyBulletPlant(model, _env("curved", 1.2e4), cfg, np.random.default_rng(3))
+    plant = plant_cls(model, _env("curved", 1.2e4), cfg, np.random.default_rng(3))
     try:
         v = np.array([0.002, 0.0, -0.01, 0.0, 0.0, 0.0])
         touched = 0

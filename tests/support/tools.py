@@ -13,7 +13,7 @@ import shutil
 
 import pytest
 
-__all__ = ["require_root", "require_tool"]
+__all__ = ["require_module", "require_root", "require_tool"]
 
 
 def _missing(what: str) -> None:
@@ -35,3 +35,11 @@ def require_tool(exe: str, package: str) -> str:
 def require_root(why: str) -> None:
     if os.geteuid() != 0:
         _missing(f"needs root: {why}")
+
+
+def require_module(name: str, install: str) -> None:
+    """Skip (fail under CI) when the optional Python package ``name`` is missing."""
+    import importlib.util
+
+    if importlib.util.find_spec(name) is None:
+        _missing(f"the {name} package is not installed: {install}")
