@@ -18,6 +18,7 @@ from services.assembly import build_cores
 from services.config.scenario import Scenario, dump_scenario
 from services.launch.errors import RunFailed
 from services.launch.networked import NetworkOptions, run_networked
+from services.recorder.decided import DecidedRule, DecidedWatch
 from services.recorder.outputs import RecorderSink, finish_run, run_metadata
 from services.runtime.inprocess import run_inprocess
 
@@ -31,13 +32,16 @@ def default_out_dir(s: Scenario) -> Path:
     return Path("out") / s.name
 
 
-def _run_inprocess(s: Scenario, out: Path, quiet: bool) -> dict[str, Any]:
+def _run_inprocess(s: Scenario, out: Path, quiet: bool,
+                   decided: DecidedRule | None = None) -> dict[str, Any]:
     cores = build_cores(s)
     sink = RecorderSink.open(out / "recording.mcap", rig=s.rig,
                              metadata=run_metadata(s, "inprocess", 0))
+    watch = DecidedWatch(decided, sink) if decided is not None else None
     t_start = time.monotonic()
     try:
-        summary = run_inprocess(cores, s.duration_ns, sink, rig=s.rig)
+        summary = run_inprocess(cores, s.duration_ns, watch or sink, rig=s.rig,
+                                stop=watch.decided if watch is not None else None)
     finally:
         sink.stop()
         for c in cores:
@@ -48,8 +52,13 @@ def _run_inprocess(s: Scenario, out: Path, quiet: bool) -> dict[str, Any]:
     if not quiet:
         print(f"inprocess: {s.duration_s:.1f} s simulated in {wall:.1f} s "
               f"({s.duration_s / wall:.1f}x real time)", file=sys.stderr)
-    return finish_run(s, "inprocess", out, wall, dict(sink.invalid),
-                      {"published": summary.published})
+    extra: dict[str, Any] = {"published": summary.published}
+    if watch is not None:
+        # Simulated time at which the decided run ended (None: it ran to the end).
+        extra["stopped_early_at_s"] = (summary.final_ns * 1e-9 if summary.stopped_early
+                                       else None)
+        extra["stopped_early_why"] = watch.why if summary.stopped_early else None
+    return finish_run(s, "inprocess", out, wall, dict(sink.invalid), extra)
 
 
 def run_scenario(
@@ -62,8 +71,12 @@ def run_scenario(
     net: NetworkOptions | None = None,
     separate: bool = False,
     shared: bool = False,
+    decided: DecidedRule | None = None,
 ) -> dict[str, Any]:
     """Run ``s`` and write recording.mcap, metrics.json, force.png (and logs) to ``out_dir``.
+
+    ``decided``: end the run as soon as its verdict is final (in-process runs;
+    ``stopped_early_at_s`` in the metrics, ``services.recorder.decided``).
 
     ``separate``: lockstep with every service in its own process (by default the
     emulated hardware shares the launcher's process). ``shared``: realtime with the
@@ -83,7 +96,7 @@ def run_scenario(
     out.mkdir(parents=True, exist_ok=True)
     (out / "scenario.resolved.yaml").write_text(dump_scenario(s), encoding="utf-8")
     if runtime == "inprocess":
-        return _run_inprocess(s, out, quiet)
+        return _run_inprocess(s, out, quiet, decided)
     return run_networked(s, runtime, out, controller_cmd=controller_cmd, quiet=quiet,
                          net=net, separate=separate, shared=shared)
 

@@ -73,6 +73,8 @@ class InprocessSummary:
     timers: int = 0
     max_passes: int = 0
     published: dict[str, int] = field(default_factory=dict)
+    #: ``stop`` ended the run at ``final_ns``, before ``until_ns``.
+    stopped_early: bool = False
 
 
 def order_cores(cores: Sequence[ServiceCore]) -> list[ServiceCore]:
@@ -98,8 +100,12 @@ def run_inprocess(
     start_ns: int = 0,
     max_passes: int = DEFAULT_MAX_PASSES,
     check_contract: bool = True,
+    stop: Callable[[], bool] | None = None,
 ) -> InprocessSummary:
-    """Run ``cores`` from ``start_ns`` to ``until_ns`` (inclusive); see the module doc."""
+    """Run ``cores`` from ``start_ns`` to ``until_ns`` (inclusive); see the module doc.
+
+    stop: asked after every instant; True ends the run there (a decided run,
+    ``services.recorder.decided``), with ``summary.stopped_early`` set."""
     # Long: the reference scheduler is one loop over the run's shared state
     # (pending deliveries, wake-ups, pass counters) with its contract checks beside the rules
     # they guard; split up, the same-instant rules would be spread over several functions.
@@ -276,6 +282,9 @@ def run_inprocess(
             summary.instants += 1
             summary.max_passes = max(summary.max_passes, passes)
         summary.final_ns = T
+        if stop is not None and stop():
+            summary.stopped_early = T < until_ns
+            break
         while heap and (heap[0][0] <= T or wake[heap[0][1]] != heap[0][0]):
             heapq.heappop(heap)
         if not heap or heap[0][0] > until_ns:

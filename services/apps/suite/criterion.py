@@ -34,11 +34,14 @@ from typing import Any
 
 import numpy as np
 
+from services.recorder.decided import DecidedRule
+
 __all__ = [
     "DEFAULT_CRITERION",
     "StabilityCriterion",
     "Verdict",
     "contact_losses",
+    "decided_rule",
     "judge",
 ]
 
@@ -152,8 +155,13 @@ def judge(
     stops: Mapping[str, int] | None = None,
     settle_time_s: float | None = None,
     criterion: StabilityCriterion = DEFAULT_CRITERION,
+    stopped_early: bool = False,
 ) -> Verdict:
-    """The verdict of one pressing-force trace (times in s, forces in N)."""
+    """The verdict of one pressing-force trace (times in s, forces in N).
+
+    stopped_early: the run was ended when its verdict was final (:func:`decided_rule`):
+    the conditions on the steady window, which it did not reach, are not judged; the
+    decisive ones (peak, stops, contact losses) are, as on the full run."""
     # Long: one verdict from one run's metrics, rule after rule in the order
     # docs/suite.md states them.
     t = np.asarray(t_s, dtype=float)
@@ -188,6 +196,8 @@ def judge(
     mx = float(np.max(steady)) if n_steady else None
     amp = (float(np.percentile(steady, 99) - np.percentile(steady, 1)) / 2.0
            if n_steady >= 2 else None)
+    if stopped_early:
+        amp = None
     limit_cycle = losses >= c.max_contact_losses or (
         amp is not None and amp > c.amplitude_factor * F_d)
     if losses >= c.max_contact_losses:
@@ -197,7 +207,9 @@ def judge(
                        f"{c.amplitude_factor:g} x F_d = {c.amplitude_factor * F_d:.2f} N")
 
     settled = True
-    if n_steady < c.min_steady_samples:
+    if stopped_early:
+        settled = False  # decided before the steady window: not a settled run
+    elif n_steady < c.min_steady_samples:
         settled = False
         reasons.append(f"only {n_steady} samples in the steady window (t >= {steady_from_s:g} s)")
     else:
@@ -229,3 +241,13 @@ def judge(
         settle_time_s=settle_time_s,
         stops=stops,
     )
+
+
+def decided_rule(F_d: float, criterion: StabilityCriterion = DEFAULT_CRITERION) -> DecidedRule:
+    """When a run judged by ``criterion`` is decided before its end (the conditions
+    nothing later can undo), for the run loop to stop it there."""
+    return DecidedRule(F_d_N=F_d, peak_factor=criterion.peak_factor,
+                       contact_on_factor=criterion.contact_on_factor,
+                       contact_off_factor=criterion.contact_off_factor,
+                       max_contact_losses=criterion.max_contact_losses,
+                       fail_stops=criterion.fail_stops)

@@ -221,7 +221,7 @@ class PointResult:
 #: Metrics copied into each point's result (the full metrics.json stays on disk).
 _METRIC_KEYS = ("mean_force_N", "std_force_N", "max_force_N", "peak_force_N", "peak_time_s",
                 "settle_time_s", "contact_time_s", "stop_event_counts", "rtf", "wall_s",
-                "n_samples", "n_steady")
+                "n_samples", "n_steady", "stopped_early_at_s")
 
 
 def _failed_verdict(F_d: float, why: str) -> dict[str, Any]:
@@ -260,7 +260,7 @@ def run_point(
 ) -> PointResult:
     """Run one scenario point and judge it (module-level so a process pool can call it)."""
     from protocol import WrenchSample
-    from services.apps.suite.criterion import judge
+    from services.apps.suite.criterion import decided_rule, judge
     from services.config.scenario import load_scenario
     from services.launch import RunFailed, run_scenario
     from services.recorder.mcap_writer import read_recording
@@ -270,7 +270,9 @@ def run_point(
     out = Path(out_dir)
     t0 = time.monotonic()
     try:
-        m = run_scenario(s, runtime, out, controller_cmd=controller_cmd, quiet=True)
+        # A run whose verdict is final stops there (in-process: the run loop's).
+        m = run_scenario(s, runtime, out, controller_cmd=controller_cmd, quiet=True,
+                         decided=decided_rule(s.desired_force_N, criterion))
     except (RunFailed, OSError, RuntimeError) as exc:
         return PointResult(tuple(overrides), str(out), _failed_verdict(s.desired_force_N, str(exc)),
                            wall_s=time.monotonic() - t0, error=str(exc))
@@ -281,7 +283,7 @@ def run_point(
     t, f = pressing_force(rec, normal_sensor=normal, t0_ns=int(m.get("t0_ns") or 0))
     v = judge(t, f, F_d=s.desired_force_N, steady_from_s=s.steady_from_s,
               stops=m.get("stop_event_counts") or {}, settle_time_s=m.get("settle_time_s"),
-              criterion=criterion)
+              criterion=criterion, stopped_early=m.get("stopped_early_at_s") is not None)
     if not keep_recording:
         # A 60 s recording is ~6 MB; a full suite has ~100 of them. metrics.json and
         # force.png stay, and the point can be re-run from its overrides.

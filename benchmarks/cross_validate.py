@@ -1,0 +1,121 @@
+"""PyBullet vs MuJoCo plant: the paper's cases side by side, plus the contact checks.
+
+Runs every paper case (``group[1-4]_*``) in-process once with ``plant=pybullet`` and
+once with ``plant=mujoco`` (same scenario, same seed), and prints one markdown table:
+mean, std and peak of the pressing force for both engines, the paper's numbers, and
+the difference between the engines; then the static F = k_e·δ, the sliding friction
+ratio and the spring1d agreement of both. This is the table in docs/plant.md.
+
+    .venv/bin/python benchmarks/cross_validate.py [--jobs 2] [--only NAME ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from services.apps.paper import paper_scenarios
+from services.config.scenario import load_scenario
+
+__all__ = ["contact_checks", "main", "run_case"]
+
+PLANTS = ("pybullet", "mujoco")
+
+
+def run_case(name: str, plant: str) -> dict[str, Any]:
+    """One paper case in-process on ``plant``: its metrics."""
+    from services.launch import run_scenario
+
+    s = load_scenario(name, [f"plant={plant}"])
+    with tempfile.TemporaryDirectory() as d:
+        m = run_scenario(s, "inprocess", Path(d), quiet=True)
+    ref = s.reference
+    return {"name": name, "plant": plant, "mean": m.get("mean_force_N"),
+            "std": m.get("std_force_N"), "peak": m.get("peak_force_N"),
+            "max": m.get("max_force_N"), "rtf": m.get("rtf"),
+            "paper": (ref.mean_N, ref.std_N, ref.max_N) if ref else (None, None, None)}
+
+
+def _cls(plant: str) -> Any:
+    if plant == "mujoco":
+        from services.plant.mujoco_plant import MuJoCoPlant
+
+        return MuJoCoPlant
+    from services.plant.pybullet_plant import PyBulletPlant
+
+    return PyBulletPlant
+
+
+def contact_checks(plant: str) -> dict[str, float]:
+    """Static F/(k_e δ) after 0.3 s pressed 1 mm into 1e4 N/m, and the friction
+    ratio |F_t|/F_n sliding at 5 mm/s on mu 0.3 (UR5, flat)."""
+    from services.models import robot_model
+    from services.plant.environment import Environment, Geometry, Material
+    from services.plant.kinematics import TcpKinematics
+    from services.plant.pybullet_config import PlantConfig
+
+    model = robot_model("ur5")
+    kin = TcpKinematics(model)
+    env = Environment(name="check", material=Material("check", 1e4, 20.0, 0.3),
+                      geometry=Geometry(kind="flat"))
+    p = _cls(plant)(model, env, PlantConfig(start_height_m=-0.001))
+    for _ in range(300):
+        p.step()
+    t = p.truth()
+    static = float(t.wrench_base[2] / (1e4 * t.penetration_m))
+    pen = t.penetration_m
+    v = np.array([0.005, 0.0, 0.0, 0.0, 0.0, 0.0])
+    ratios = []
+    for i in range(300):
+        p.set_joint_velocity_targets(kin.qdot_for_twist(p.truth().q, v))
+        p.step()
+        if i >= 50:
+            f = p.truth().wrench_base
+            ratios.append(float(np.hypot(f[0], f[1]) / f[2]))
+    p.close()
+    return {"static": static, "penetration_m": float(pen), "friction": float(np.median(ratios))}
+
+
+def _f(x: float | None, nd: int = 2) -> str:
+    return "—" if x is None else f"{x:.{nd}f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--only", action="append", default=[])
+    args = ap.parse_args(argv)
+    names = paper_scenarios(args.only)
+    jobs = [(n, p) for n in names for p in PLANTS]
+    with concurrent.futures.ProcessPoolExecutor(args.jobs) as pool:
+        rows = list(pool.map(run_case, *zip(*jobs, strict=True)))
+    by = {(r["name"], r["plant"]): r for r in rows}
+    print("| case | mean PB / MJ (N) | std PB / MJ (N) | peak PB / MJ (N) | paper mean / std / max "
+          "| Δmean, Δstd, Δpeak (MJ − PB) |")
+    print("|---|---|---|---|---|---|")
+    for n in names:
+        a, b = by[(n, "pybullet")], by[(n, "mujoco")]
+        d = [None if a[k] is None or b[k] is None else b[k] - a[k] for k in ("mean", "std", "peak")]
+        pm, ps, px = a["paper"]
+        print(f"| {n} | {_f(a['mean'])} / {_f(b['mean'])} | {_f(a['std'], 3)} / {_f(b['std'], 3)} "
+              f"| {_f(a['peak'])} / {_f(b['peak'])} | {_f(pm)} / {_f(ps)} / {_f(px)} "
+              f"| {_f(d[0], 3)}, {_f(d[1], 3)}, {_f(d[2], 2)} |")
+    print()
+    for p in PLANTS:
+        c = contact_checks(p)
+        print(f"{p}: static F/(k_e δ) = {c['static']:.6f} at δ = {c['penetration_m'] * 1e3:.5f} mm "
+              f"(commanded 1 mm); sliding friction ratio {c['friction']:.4f} (mu 0.3)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
