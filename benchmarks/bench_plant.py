@@ -8,7 +8,13 @@ median cost). The arm slides at
 5 mm/s in contact on a flat 5e3 N/m surface, driven through precomputed joint
 velocities so the figures are the plant's own (no Jacobian solve).
 
-    .venv/bin/python benchmarks/bench_plant.py [--steps N]
+Then the MuJoCo plant against the PyBullet plant (``--engines``, the default when
+mujoco is installed): the same UR5 scenario (flat, in contact, sliding), steps
+interleaved in blocks of 50 so both see the same machine load, medians and their
+ratio; and the in-process UR5 default (20 simulated s) with each plant, alternated
+twice, wall times and their ratio.
+
+    .venv/bin/python benchmarks/bench_plant.py [--steps N] [--no-engines]
 """
 
 from __future__ import annotations
@@ -71,12 +77,69 @@ def _bench(name: str, steps: int) -> None:
           f"(x{m['dt_us'] / m['truth_us']:5.1f} with truth)")
 
 
+def compare_engines(steps: int = 3000, block: int = 50) -> dict[str, float]:
+    """Median µs of ``step()`` of each plant (same UR5 scenario, interleaved blocks)."""
+    from services.plant.mujoco_plant import MuJoCoPlant
+
+    env = load_environment("flat_iron_box_shell")
+    plants = {cls.__name__: cls(robot_model("ur5"), env, PlantConfig(start_height_m=-0.002))
+              for cls in (PyBulletPlant, MuJoCoPlant)}
+    times: dict[str, list[float]] = {k: [] for k in plants}
+    for p in plants.values():
+        p.set_joint_velocity_targets(
+            p.kin.qdot_for_twist(p.truth().q, np.array([0.005, 0, 0, 0, 0, 0])))
+        for _ in range(200):
+            p.step()
+    for _ in range(max(1, steps // block)):
+        for k, p in plants.items():
+            for _ in range(block):
+                t0 = time.perf_counter_ns()
+                p.step()
+                times[k].append((time.perf_counter_ns() - t0) / 1e3)
+    for p in plants.values():
+        assert p.truth().contact
+        p.close()
+    return {k: statistics.median(v) for k, v in times.items()}
+
+
+def compare_inprocess(duration_s: float = 20.0, rounds: int = 2) -> dict[str, float]:
+    """Median wall s of the in-process UR5 default with each plant, alternated."""
+    import tempfile
+
+    from services.config.scenario import load_scenario
+    from services.launch import run_scenario
+
+    walls: dict[str, list[float]] = {"pybullet": [], "mujoco": []}
+    for _ in range(rounds):
+        for plant in walls:
+            s = load_scenario("default", [f"plant={plant}"], duration_s=duration_s)
+            with tempfile.TemporaryDirectory() as d:
+                t0 = time.perf_counter()
+                run_scenario(s, "inprocess", d, quiet=True)
+                walls[plant].append(time.perf_counter() - t0)
+    return {k: statistics.median(v) for k, v in walls.items()}
+
+
 def main() -> None:
+    import importlib.util
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--no-engines", action="store_true")
     args = ap.parse_args()
+    steps = max(10, min(args.steps, 1_000_000))
     for name in ("ur5", "xmate7pro"):
-        _bench(name, max(10, min(args.steps, 1_000_000)))
+        _bench(name, steps)
+    if args.no_engines or importlib.util.find_spec("mujoco") is None:
+        return
+    m = compare_engines(steps)
+    pb, mj = m["PyBulletPlant"], m["MuJoCoPlant"]
+    print(f"ur5 plant step, interleaved: PyBullet {pb:6.1f} us  MuJoCo {mj:6.1f} us  "
+          f"MuJoCo/PyBullet {mj / pb:.3f} (target <= 0.2)")
+    w = compare_inprocess()
+    print(f"ur5 default in-process, 20 s simulated: PyBullet {w['pybullet']:.1f} s  "
+          f"MuJoCo {w['mujoco']:.1f} s wall  speed-up x{w['pybullet'] / w['mujoco']:.2f} "
+          f"(target >= 2)")
 
 
 if __name__ == "__main__":

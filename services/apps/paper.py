@@ -96,7 +96,7 @@ def case_metrics(s: Scenario, m: Mapping[str, Any], *, wall_s: float | None = No
         paper_max_N=ref.max_N if ref else None,
         max_basis="peak" if group == 2 else "steady",
         wall_s=wall_s if wall_s is not None else m.get("wall_s"), rtf=m.get("rtf"), error=error,
-        worker=worker,
+        worker=worker, stopped_early_at_s=m.get("stopped_early_at_s"),
     )
 
 
@@ -108,6 +108,7 @@ def _run_one(scenario: Scenario, runtime: str, out_dir: str) -> dict[str, Any]:
     import dataclasses
 
     from protocol import WrenchSample
+    from services.apps.suite.criterion import decided_rule
     from services.launch import run_scenario
     from services.recorder.mcap_writer import read_recording
     from services.recorder.metrics import pressing_force
@@ -118,7 +119,9 @@ def _run_one(scenario: Scenario, runtime: str, out_dir: str) -> dict[str, Any]:
     case_dir = Path(out_dir) / "cases" / name
     t0 = time.monotonic()
     try:
-        m = run_scenario(s, runtime, case_dir, quiet=True)
+        # An unstable case (the suite's final conditions) ends when that is certain.
+        m = run_scenario(s, runtime, case_dir, quiet=True,
+                         decided=decided_rule(s.desired_force_N))
         rec = read_recording(case_dir / "recording.mcap", types=[WrenchSample])
         t, f = pressing_force(rec)
         err = None
@@ -150,7 +153,10 @@ def _case_line(r: Mapping[str, Any]) -> str:
     if r.get("error"):
         return f"FAILED {str(r['error']).splitlines()[0] if r['error'] else ''}"
     m = r.get("metrics") or {}
-    return f"mean {fmt(m.get('mean_force_N'))} N, std {fmt(m.get('std_force_N'))} N"
+    stopped = m.get("stopped_early_at_s")
+    early = (f" (unstable: {m.get('stopped_early_why')}, stopped at {stopped:.2f} s)"
+             if stopped is not None else "")
+    return f"mean {fmt(m.get('mean_force_N'))} N, std {fmt(m.get('std_force_N'))} N{early}"
 
 
 def expected_cost(s: Scenario) -> float:

@@ -85,6 +85,9 @@ class CaseMetrics:
     error: str | None = None
     #: Who ran the case: "local" (``--jobs``) or a Dask worker's address (``--cluster``).
     worker: str = "local"
+    #: The case was unstable beyond doubt (services/recorder/decided.py) and ended
+    #: then (simulated s); None: it ran its full length.
+    stopped_early_at_s: float | None = None
 
     @property
     def compared_max_N(self) -> float | None:

@@ -32,6 +32,7 @@ exceeds the arithmetic).
 from __future__ import annotations
 
 import math
+import operator
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -193,8 +194,31 @@ class MuJoCoPlant(ArmPlant):
         self._kd = self.config.velocity_gain
         self._ext = np.zeros(self.model.nv)
         self._mdv = np.zeros(self.model.nv)
-        self._neg_effort = -self.effort_limit
+        self._effort_list: list[float] = self.effort_limit.tolist()
+        self._reach_m = self._reach()
+        self._no_flags: tuple[bool, ...] = (False,) * self._n
+        m = self.model
+        # Passive joint forces (URDF damping): the drive's torque must cancel them
+        # too; the project's arms have none, which saves a step's work.
+        self._passive = bool(np.any(m.dof_damping) or np.any(m.jnt_stiffness))
         self.reset_configuration(q)
+
+    def _reach(self) -> list[float]:
+        """Per joint, an upper bound (m) of the distance from its axis to any point
+        of the tool: the chain of joint anchors from it on, then the tool's farthest
+        point (rigid links: the same in every configuration). A prismatic joint's
+        share of a force is at most |F|: 1 m at least for one."""
+        d = self.data
+        mujoco.mj_kinematics(self.model, d)
+        anchors = d.xanchor[: self._n]
+        hops = np.linalg.norm(np.diff(anchors, axis=0), axis=1)
+        tool = self.model.body(self.robot.tool_link).id
+        tail = (float(np.linalg.norm(d.xpos[tool] - anchors[-1]))
+                + self.robot.tool_length_m + self.robot.tip_radius_m)
+        from_joint = np.concatenate([np.cumsum(hops[::-1])[::-1], [0.0]]) + tail
+        slide = self.model.jnt_type[: self._n] == mujoco.mjtJoint.mjJNT_SLIDE
+        return [max(1.0, float(x)) if sl else float(x)
+                for x, sl in zip(from_joint, slide, strict=True)]
 
     # -- Plant interface ---------------------------------------------------------
     @property
@@ -203,9 +227,10 @@ class MuJoCoPlant(ArmPlant):
         return np.array(self._fd)
 
     @property
-    def applied_torque(self) -> np.ndarray:
-        """The drive's joint torques during the last step (N·m or N)."""
-        return np.array(self._tau)
+    def applied_torque(self) -> np.ndarray | None:
+        """The drive's joint torques during the last step (N·m or N); None when the
+        step only bounded them below the effort flags (in contact, far from limits)."""
+        return None if self._tau is None else np.array(self._tau)
 
     @property
     def q_ref(self) -> np.ndarray:
@@ -233,59 +258,100 @@ class MuJoCoPlant(ArmPlant):
         d.qpos[:] = qa
         d.qvel[:] = 0.0
         d.qfrc_applied[:] = 0.0
-        self._tau: list[float] = [0.0] * self._n
+        self._tau: list[float] | None = [0.0] * self._n
         self._q_ref: list[float] = qa.tolist()
         self._qdot_cmd = [0.0] * self._n
-        self._limit_hit: list[bool] = [False] * self._n
+        self._limit_hit: list[bool] | tuple[bool, ...] = [False] * self._n
         self._fd: tuple[float, float, float] = (0.0, 0.0, 0.0)
         mujoco.mj_forward(self.model, d)
         self._after_step()
 
     def step(self) -> None:
-        n, s, dt, kp, kd = self._n, self._s, self._dt, self._kp, self._kd
+        n, s, dt = self._n, self._s, self._dt
+        kp, kd = self._kp * (1.0 / dt), self._kd * (1.0 / dt)  # over dt once more: dv
         # The reference integrates the command and stops at the joint limits, as in
-        # the PyBullet plant; the servo's velocity target is its motor's.
-        refs: list[float] = []
-        hits: list[bool] = []
-        ctrl: list[float] = []
-        for i, (r0, v, lo, hi) in enumerate(zip(self._q_ref, self._qdot_cmd, self._lower_list,
-                                                self._upper_list, strict=True)):
-            ref = r0 + v * dt
-            c = ref if ref >= lo else lo
-            c = c if c <= hi else hi
-            hit = c != ref
-            refs.append(c)
-            hits.append(hit)
-            ctrl.append(kp * (c - s[i]) + kd * (0.0 if hit else v) + (1.0 - kd) * s[n + i])
+        # the PyBullet plant; v* is its motor's velocity target (module docstring),
+        # and dv = (v* - v) / dt.
+        q, v = s[:n], s[n: 2 * n]
+        cmd = self._qdot_cmd
+        refs = [r0 + c * dt for r0, c in zip(self._q_ref, cmd, strict=True)]
+        if (all(map(operator.ge, refs, self._lower_list))
+                and all(map(operator.le, refs, self._upper_list))):
+            hits: list[bool] | tuple[bool, ...] = self._no_flags
+            dv = [kp * (r - qi) + kd * (c - vi)
+                  for r, qi, c, vi in zip(refs, q, cmd, v, strict=True)]
+        else:
+            clipped = [min(max(r, lo), hi) for r, lo, hi in zip(
+                refs, self._lower_list, self._upper_list, strict=True)]
+            hits = [c != r for c, r in zip(clipped, refs, strict=True)]
+            refs = clipped
+            dv = [kp * (r - qi) + kd * ((0.0 if h else c) - vi)
+                  for r, qi, c, vi, h in zip(refs, q, cmd, v, hits, strict=True)]
         self._q_ref, self._limit_hit = refs, hits
         m, d = self.model, self.data
-        fd = self._disturbance.next_force()
-        fdx, fdy, fdz = float(fd[0]), float(fd[1]), float(fd[2])
+        # Unsaturated, the drive's torque plus the tool's external forces is
+        # M (v* - v) / dt + bias - passive whatever those forces are: it goes straight
+        # into qfrc_applied; the forces matter for the drive's own share (the effort
+        # limit) only.
+        total = d.qfrc_applied
+        mujoco.mj_mulM(m, d, self._mdv, np.array(dv))
+        np.add(self._mdv, d.qfrc_bias, out=total)
+        if self._passive:
+            np.subtract(total, d.qfrc_passive, out=total)
+        tot = total.tolist()
+        f_ext = self._external_force_N()
+        tau: list[float] | None = tot
+        ext = None
+        if f_ext:
+            # |J^T F|_i <= |F| * (distance of joint i from the point of application)
+            # <= |F| * reach_i: far from the limits the drive's share need not be
+            # computed (its flags are False, nothing is clipped).
+            if all(abs(x) + f_ext * r < e
+                   for x, r, e in zip(tot, self._reach_m, self._effort_flag, strict=True)):
+                tau = None
+            else:
+                ext = self._external_forces()
+                tau = [a - b for a, b in zip(tot, ext, strict=True)]
+        lim = self._effort_list
+        if tau is not None and any(x > e or x < -e for x, e in zip(tau, lim, strict=True)):
+            tau = [min(max(x, -e), e) for x, e in zip(tau, lim, strict=True)]
+            total[:] = tau if ext is None else [a + b for a, b in zip(tau, ext, strict=True)]
+        self._tau = tau
+        mujoco.mj_step2(m, d)
+        mujoco.mj_step1(m, d)  # positions, velocities and their sensors at t + dt
+        self._k += 1
+        self._after_step()
+
+    def _external_force_N(self) -> float:
+        """Draw this step's vibration; |contact force| + |vibration| (N)."""
+        dist = self._disturbance
+        if dist.active:
+            fd = dist.next_force()
+            fdx, fdy, fdz = float(fd[0]), float(fd[1]), float(fd[2])
+        else:
+            fdx = fdy = fdz = 0.0
         self._fd = (fdx, fdy, fdz)
-        # The contact force of the current state at its point and the vibration at
-        # the TCP, as one force and torque at the tool's centre of mass.
         fx, fy, fz = self._f_contact
-        o = 2 * n
+        return (math.sqrt(fx * fx + fy * fy + fz * fz)
+                + math.sqrt(fdx * fdx + fdy * fdy + fdz * fdz))
+
+    def _external_forces(self) -> list[float]:
+        """J^T of the contact force (at its point) and the vibration (at the TCP) in
+        joint space for this step."""
+        fx, fy, fz = self._f_contact
+        fdx, fdy, fdz = self._fd
+        s, o = self._s, 2 * self._n
         b = s[o + _TOOL_COM: o + _TOOL_COM + 3]
         p, t = self._p_contact, s[o + _TCP: o + _TCP + 3]
         tc = cross3((p[0] - b[0], p[1] - b[1], p[2] - b[2]), (fx, fy, fz))
         td = cross3((t[0] - b[0], t[1] - b[1], t[2] - b[2]), (fdx, fdy, fdz))
         ext = self._ext
         ext[:] = 0.0
-        mujoco.mj_applyFT(m, d, np.array((fx + fdx, fy + fdy, fz + fdz)),
+        mujoco.mj_applyFT(self.model, self.data, np.array((fx + fdx, fy + fdy, fz + fdz)),
                           np.array((tc[0] + td[0], tc[1] + td[1], tc[2] + td[2])),
                           np.array(b), self._tool_body, ext)
-        # The drive's torque for v* after the step (module docstring), within its limits.
-        mdv = self._mdv
-        mujoco.mj_mulM(m, d, mdv, np.array(ctrl) - d.qvel)
-        tau = mdv * (1.0 / dt) + d.qfrc_bias - d.qfrc_passive - ext
-        np.clip(tau, self._neg_effort, self.effort_limit, out=tau)
-        self._tau = tau.tolist()
-        d.qfrc_applied[:] = tau + ext
-        mujoco.mj_step2(self.model, d)
-        mujoco.mj_step1(self.model, d)  # positions, velocities and their sensors at t + dt
-        self._k += 1
-        self._after_step()
+        result: list[float] = ext.tolist()
+        return result
 
     def _after_step(self) -> None:
         self._s: list[float] = self.data.sensordata.tolist()
@@ -355,9 +421,14 @@ class MuJoCoPlant(ArmPlant):
     def _limit_flags(self) -> tuple[tuple[bool, ...], tuple[bool, ...]]:
         s, n = self._s, self._n
         q, tau = s[:n], self._tau
+        if (tau is None and not any(self._limit_hit)
+                and all(map(operator.gt, q, self._lower_tol))
+                and all(map(operator.lt, q, self._upper_tol))):
+            return self._no_flags, self._no_flags  # the usual step: nothing near a limit
         at_pos = tuple(h or x <= lo or x >= hi for h, x, lo, hi in zip(
             self._limit_hit, q, self._lower_tol, self._upper_tol, strict=True))
-        at_eff = tuple(abs(x) >= e for x, e in zip(tau, self._effort_flag, strict=True))
+        at_eff = ((False,) * n if tau is None else
+                  tuple(abs(x) >= e for x, e in zip(tau, self._effort_flag, strict=True)))
         return at_pos, at_eff
 
     def step_trace(self) -> tuple[tuple[float, ...], tuple[bool, ...], tuple[bool, ...]]:
