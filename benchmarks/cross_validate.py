@@ -6,13 +6,18 @@ mean, std and peak of the pressing force for both engines, the paper's numbers, 
 the difference between the engines; then the static F = k_e·δ, the sliding friction
 ratio and the spring1d agreement of both. This is the table in docs/plant.md.
 
-    .venv/bin/python benchmarks/cross_validate.py [--jobs 2] [--only NAME ...]
+    .venv/bin/python benchmarks/cross_validate.py [--jobs 2] [--only NAME ...] [--rows FILE]
+
+Each finished run is appended to ``--rows`` (JSON lines) as it ends, and runs already
+there are not run again: an interrupted comparison resumes, and ``--table`` prints
+the table of what the file holds (cases missing an engine are marked).
 """
 
 from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import json
 import os
 import sys
 import tempfile
@@ -89,26 +94,53 @@ def _f(x: float | None, nd: int = 2) -> str:
     return "—" if x is None else f"{x:.{nd}f}"
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
-    ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--only", action="append", default=[])
-    args = ap.parse_args(argv)
-    names = paper_scenarios(args.only)
-    jobs = [(n, p) for n in names for p in PLANTS]
-    with concurrent.futures.ProcessPoolExecutor(args.jobs) as pool:
-        rows = list(pool.map(run_case, *zip(*jobs, strict=True)))
-    by = {(r["name"], r["plant"]): r for r in rows}
+def _order(name: str) -> tuple[int, str]:
+    # The cases the paper's tolerances check first (Groups 2 and 3), then 4, then 1.
+    g = int(name[5]) if name.startswith("group") and name[5].isdigit() else 9
+    return ({2: 0, 3: 1, 4: 2, 1: 3}.get(g, 4), name)
+
+
+def _table(names: list[str], by: dict[tuple[str, str], dict[str, Any]]) -> None:
     print("| case | mean PB / MJ (N) | std PB / MJ (N) | peak PB / MJ (N) | paper mean / std / max "
           "| Δmean, Δstd, Δpeak (MJ − PB) |")
     print("|---|---|---|---|---|---|")
     for n in names:
-        a, b = by[(n, "pybullet")], by[(n, "mujoco")]
+        a, b = by.get((n, "pybullet")), by.get((n, "mujoco"))
+        if a is None or b is None:
+            print(f"| {n} | not run on {'PyBullet' if a is None else 'MuJoCo'} | | | | |")
+            continue
         d = [None if a[k] is None or b[k] is None else b[k] - a[k] for k in ("mean", "std", "peak")]
         pm, ps, px = a["paper"]
         print(f"| {n} | {_f(a['mean'])} / {_f(b['mean'])} | {_f(a['std'], 3)} / {_f(b['std'], 3)} "
               f"| {_f(a['peak'])} / {_f(b['peak'])} | {_f(pm)} / {_f(ps)} / {_f(px)} "
               f"| {_f(d[0], 3)}, {_f(d[1], 3)}, {_f(d[2], 2)} |")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--only", action="append", default=[])
+    ap.add_argument("--rows", default="out/cross_validate.jsonl")
+    ap.add_argument("--table", action="store_true", help="print the table of --rows only")
+    args = ap.parse_args(argv)
+    names = sorted(paper_scenarios(args.only), key=_order)
+    rows_path = Path(args.rows)
+    rows_path.parent.mkdir(parents=True, exist_ok=True)
+    by: dict[tuple[str, str], dict[str, Any]] = {}
+    if rows_path.is_file():
+        for line in rows_path.read_text(encoding="utf-8").splitlines():
+            r = json.loads(line)
+            by[(r["name"], r["plant"])] = r
+    if not args.table:
+        jobs = [(n, p) for n in names for p in PLANTS if (n, p) not in by]
+        with concurrent.futures.ProcessPoolExecutor(args.jobs) as pool:
+            futs = [pool.submit(run_case, n, p) for n, p in jobs]
+            for fut in concurrent.futures.as_completed(futs):
+                r = fut.result()
+                by[(r["name"], r["plant"])] = r
+                with rows_path.open("a", encoding="utf-8") as f:
+                    f.write(json.dumps(r) + "\n")
+    _table(names, by)
     print()
     for p in PLANTS:
         c = contact_checks(p)
