@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import tempfile
 
+import numpy as np
 import pytest
 
 from protocol import Event, WrenchSample
@@ -25,7 +26,7 @@ def test_watch_decides_on_peak_losses_and_failing_stops() -> None:
     for i, f in enumerate(forces):
         w("k", _sample(i, f), b"")
         assert w.decided() == (i >= 4)
-    assert w.losses == contact_losses(__import__("numpy").array(forces), 5.0, 1.0) == 2
+    assert w.losses == contact_losses(np.array(forces), 5.0, 1.0) == 2
     w = DecidedWatch(rule)
     for i, f in enumerate([0.0, 29.9, 2.0, 30.1]):
         w("k", _sample(i, f), b"")
