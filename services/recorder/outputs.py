@@ -4,7 +4,9 @@ Two entry points, one recorder:
 
 - in-process: ``sink(key, message, encoded)`` - the runtime already holds the
   decoded message; the log time is the message's ``stamp_ns`` (the in-process
-  clock delivers at publish time), so the recording is deterministic;
+  clock delivers at publish time), so the recording is deterministic; a message
+  from outside the rig (a swapped controller's command) is logged at the rig's
+  receive time instead (:mod:`services.recorder.rig_clock`);
 - Zenoh: ``sink.record(key, payload, arrival_ns)`` - the service host
   (``services/runtime/``) subscribes to :func:`subscription_key` and hands over
   raw bytes with its arrival time. Payloads that fail
@@ -36,6 +38,7 @@ from services.recorder.metrics import (
     pressing_force,
     write_metrics,
 )
+from services.recorder.rig_clock import RigClock
 
 __all__ = [
     "RecorderSink",
@@ -67,6 +70,7 @@ class RecorderSink:
         self.foreign: Counter[str] = Counter()
         self.late: Counter[str] = Counter()
         self.last_error: dict[str, str] = {}
+        self.clock = RigClock()
 
     @classmethod
     def open(cls, path: str | os.PathLike[str], *, rig: str | None = None,
@@ -87,7 +91,8 @@ class RecorderSink:
     needs_bytes = False
 
     def __call__(self, key: str, message: protocol.Message, encoded: bytes) -> None:
-        """In-process entry: record ``message`` with log time = its ``stamp_ns``.
+        """In-process entry: record ``message`` with log time = its ``stamp_ns`` on the
+        rig's clock (a command: the rig's receive time, see :class:`RigClock`).
 
         ``encoded`` is what went on the (virtual) wire; it is not needed to
         record, but the signature matches the runtime's sink protocol.
@@ -95,8 +100,12 @@ class RecorderSink:
         with self._lock:
             if not self._accept_key(key):
                 return
+            self._write(self.clock.admit(key, message))
+
+    def _write(self, items: list[tuple[str, protocol.Message, int]]) -> None:
+        for key, message, log_ns in items:
             try:
-                self.recorder.record(key, message, message.stamp_ns)
+                self.recorder.record(key, message, log_ns)
             except ValueError as exc:
                 # An in-process message never went through the decoder; one that
                 # cannot be stored (NaN, negative stamp) is counted, and the run
@@ -127,9 +136,12 @@ class RecorderSink:
             self.recorder.maybe_flush(now_ns)
 
     def counts(self) -> dict[str, int]:
-        """Messages recorded per key."""
+        """Messages recorded per key (held commands too: :class:`RigClock`)."""
         with self._lock:
-            return self.recorder.counts()
+            counts = self.recorder.counts()
+            for k, n in self.clock.pending_counts().items():
+                counts[k] = counts.get(k, 0) + n
+            return counts
 
     def max_seq(self) -> dict[str, int]:
         """Highest ``seq`` recorded per key."""
@@ -150,6 +162,7 @@ class RecorderSink:
         """End of run: flush and finalise the file (summary + footer). Idempotent."""
         with self._lock:
             if not self.recorder.closed:
+                self._write(self.clock.drain())
                 if now_ns is not None:
                     self.recorder.add_metadata("forcehil.run_end", {
                         "stop_ns": now_ns,
@@ -182,13 +195,19 @@ def write_outputs(
     wall_s: float | None = None,
     recorder_invalid: Mapping[str, int] | None = None,
     normal_sensor: Sequence[float] = (0.0, 0.0, 1.0),
+    normal_base: Sequence[float] | None = None,
     **metric_kw: Any,
 ) -> RunOutputs:
-    """Read a (possibly truncated) recording, write ``metrics.json`` and ``force.png``."""
+    """Read a (possibly truncated) recording, write ``metrics.json`` and ``force.png``.
+
+    normal_base: the task's force axis in the base frame (``motion.normal``): with it,
+    force.png gets a second panel, the commanded velocity along it.
+    """
     # Imported here: the recording path of a service should not load matplotlib.
     from services.recorder.plots import plot_force
 
-    rec = read_recording(recording_path, types=METRICS_TYPES)
+    # The commands too, for the velocity panel (compute_metrics only counts them).
+    rec = read_recording(recording_path, types=(*METRICS_TYPES, protocol.VelocityCommand))
     metrics = compute_metrics(rec, F_d=F_d, steady_from_s=steady_from_s, wall_s=wall_s,
                               recorder_invalid=recorder_invalid, normal_sensor=normal_sensor,
                               **metric_kw)
@@ -199,8 +218,37 @@ def write_outputs(
                           time_field=metric_kw.get("time_field", "sample_ns"),
                           t0_ns=int(metrics["t0_ns"]))
     ppath = plot_force(t, f, F_d, out / "force.png",
-                       title or str(metrics.get("scenario") or "force"), steady_from_s)
+                       title or str(metrics.get("scenario") or "force"), steady_from_s,
+                       velocity=commanded_normal_velocity(rec, normal_base,
+                                                          int(metrics["t0_ns"]))
+                       if normal_base is not None else None)
     return RunOutputs(Path(recording_path), mpath, ppath, metrics)
+
+
+def commanded_normal_velocity(rec: Sequence[Any], normal_base: Sequence[float], t0_ns: int
+                              ) -> tuple[list[float], list[float]]:
+    """(times s, m/s): each command's twist along ``normal_base``, at its log time (the
+    rig's receive time: a controller's own stamps do not move it)."""
+    n = [float(x) for x in normal_base]
+    norm = sum(x * x for x in n) ** 0.5 or 1.0
+    ts: list[float] = []
+    vs: list[float] = []
+    for m in rec:
+        if isinstance(m.message, protocol.VelocityCommand):
+            tw = m.message.twist
+            ts.append((m.log_time_ns - t0_ns) * 1e-9)
+            vs.append((tw[0] * n[0] + tw[1] * n[1] + tw[2] * n[2]) / norm)
+    return ts, vs
+
+
+def _controller_label(s: Scenario, cmd: str | None) -> str:
+    """``built-in nvts`` or the swapped command, without its interpreter and folders."""
+    if not cmd:
+        return f"built-in {s.controller.type}"
+    words = cmd.split()
+    if len(words) > 1 and Path(words[0]).name.startswith("python"):
+        words = words[1:]
+    return " ".join([Path(words[0]).name, *words[1:]])[:60]
 
 
 def run_metadata(s: Scenario, runtime: str, t0_ns: int) -> dict[str, Any]:
@@ -228,7 +276,10 @@ def finish_run(s: Scenario, runtime: str, out: Path, wall_s: float,
         out,
         F_d=s.desired_force_N,
         steady_from_s=s.steady_from_s,
-        title=f"{s.name} ({runtime})",
+        # Scenario, controller and the run's label (its folder: a suite point's name).
+        title=f"{s.name} | {_controller_label(s, (extra or {}).get('controller_cmd'))} | "
+              f"{out.name} ({runtime})",
+        normal_base=s.motion.normal,
         wall_s=wall_s,
         recorder_invalid=sink_invalid,
         scenario=s.name,
