@@ -96,7 +96,7 @@ def test_override_does_not_touch_file_data() -> None:
         (lambda d: d.pop("seed"), "seed", "required"),
         (lambda d: d.update(seed="one"), "seed", "integer"),
         (lambda d: d.update(desired_force_N=-1), "desired_force_N", "> 0"),
-        (lambda d: d.update(plant="mujoco"), "plant", "not one of"),
+        (lambda d: d.update(plant="gazebo"), "plant", "not one of"),
         (lambda d: d.update(robot="nonexistent_bot"), "robot", "no robots named"),
         (
             lambda d: d.update(controller={"type": "nvts", "params": {"kp": "x"}}),
