@@ -63,13 +63,13 @@ def _cls(plant: str) -> Any:
 def contact_checks(plant: str) -> dict[str, float]:
     """Static F/(k_e δ) after 0.3 s pressed 1 mm into 1e4 N/m, and the friction
     ratio |F_t|/F_n sliding at 5 mm/s on mu 0.3 (UR5, flat)."""
+    from services.kinematics import PinocchioKinematics
     from services.models import robot_model
     from services.plant.environment import Environment, Geometry, Material
-    from services.plant.kinematics import TcpKinematics
     from services.plant.pybullet_config import PlantConfig
 
     model = robot_model("ur5")
-    kin = TcpKinematics(model)
+    kin = PinocchioKinematics.from_model(model)
     env = Environment(name="check", material=Material("check", 1e4, 20.0, 0.3),
                       geometry=Geometry(kind="flat"))
     p = _cls(plant)(model, env, PlantConfig(start_height_m=-0.001))

@@ -13,11 +13,11 @@ import math
 
 import numpy as np
 
+from services.kinematics import PinocchioKinematics
 from services.models import RobotModel
 from services.plant.base import Plant
 from services.plant.disturbance import Disturbance
 from services.plant.environment import Environment
-from services.plant.kinematics import TcpKinematics
 from services.plant.pybullet_config import PlantConfig, SurfaceFrame, rot_between
 
 __all__ = ["ArmPlant", "initial_q", "surface_frame"]
@@ -44,7 +44,7 @@ class ArmPlant(Plant):
         self._dt = config.step_ns * 1e-9
         self.joint_names = robot.joint_names
         self._k = 0
-        self.kin = TcpKinematics(robot)
+        self.kin = PinocchioKinematics.from_model(robot)
         self._disturbance = Disturbance(
             config.disturbance, self._dt, rng if rng is not None else np.random.default_rng(0)
         )
@@ -58,7 +58,7 @@ class ArmPlant(Plant):
         return self._disturbance
 
 
-def surface_frame(robot: RobotModel, kin: TcpKinematics, env: Environment,
+def surface_frame(robot: RobotModel, kin: PinocchioKinematics, env: Environment,
                   config: PlantConfig) -> SurfaceFrame:
     """The undeformed surface of ``env`` placed for ``robot`` as ``config`` says."""
     g = env.geometry
@@ -72,7 +72,7 @@ def surface_frame(robot: RobotModel, kin: TcpKinematics, env: Environment,
     else:
         # Under the home TCP: with a vertical tool the sphere centre at home is
         # the TCP + r z; the contact point is then r + h below it along -n.
-        p_home, r_home = kin.fk(np.array(robot.home_q))
+        p_home, r_home = kin.pose(np.array(robot.home_q))
         centre = p_home - robot.tip_radius_m * r_home[:, 2]
         cp = centre - (robot.tip_radius_m + config.start_height_m) * n
     if g.kind != "curved":
@@ -89,14 +89,14 @@ def surface_frame(robot: RobotModel, kin: TcpKinematics, env: Environment,
     return SurfaceFrame(g.kind, cp, (cp - centre) / g.radius_m, g.radius_m, centre)
 
 
-def initial_q(robot: RobotModel, kin: TcpKinematics, surface: SurfaceFrame,
+def initial_q(robot: RobotModel, kin: PinocchioKinematics, surface: SurfaceFrame,
               config: PlantConfig) -> np.ndarray:
     """The joint configuration the run starts at: tip on the surface normal through
     the contact point, ``start_height_m`` off it, tool axis as ``config.tool_axis``."""
     r = robot.tip_radius_m
     axis = -surface.normal if config.tool_axis == "normal" else np.array([0.0, 0.0, -1.0])
     q_home = np.array(robot.home_q, dtype=float)
-    _, r_home = kin.fk(q_home)
+    _, r_home = kin.pose(q_home)
     rot = rot_between(r_home[:, 2], axis) @ r_home
     # Sphere centre on the normal line through the contact point, gap h.
     centre = surface.contact_point + (r + config.start_height_m) * surface.normal
@@ -104,7 +104,7 @@ def initial_q(robot: RobotModel, kin: TcpKinematics, surface: SurfaceFrame,
     return kin.ik(target, rot, _seed_toward(kin, target, q_home))
 
 
-def _seed_toward(kin: TcpKinematics, target: np.ndarray, q_home: np.ndarray) -> np.ndarray:
+def _seed_toward(kin: PinocchioKinematics, target: np.ndarray, q_home: np.ndarray) -> np.ndarray:
     """``q_home`` with the base joint turned by the azimuth from the home TCP to
     ``target``: the arm keeps its home shape, faced toward the work.
 
@@ -114,7 +114,7 @@ def _seed_toward(kin: TcpKinematics, target: np.ndarray, q_home: np.ndarray) -> 
     turns the whole arm about the base z axis (checked on the model); for a
     6-DoF arm the result is the same solution branch as from ``q_home``.
     """
-    p_home, _ = kin.fk(q_home)
+    p_home, _ = kin.pose(q_home)
     dphi = math.atan2(target[1], target[0]) - math.atan2(p_home[1], p_home[0])
     dphi = math.atan2(math.sin(dphi), math.cos(dphi))
     if abs(dphi) < 1e-9 or math.hypot(p_home[0], p_home[1]) < 1e-6:
@@ -123,7 +123,7 @@ def _seed_toward(kin: TcpKinematics, target: np.ndarray, q_home: np.ndarray) -> 
     q[0] += dphi
     if not (kin.lower[0] <= q[0] <= kin.upper[0]):
         return q_home
-    p_turned, _ = kin.fk(q)
+    p_turned, _ = kin.pose(q)
     c, sn = math.cos(dphi), math.sin(dphi)
     expected = np.array(
         [c * p_home[0] - sn * p_home[1], sn * p_home[0] + c * p_home[1], p_home[2]]

@@ -11,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from services.kinematics import PinocchioKinematics
 from services.models import RobotModel, robot_model
 from services.plant.disturbance import DisturbanceConfig
 from services.plant.environment import Environment, Geometry
-from services.plant.kinematics import TcpKinematics
 from services.plant.pybullet_config import PlantConfig
 from tests.plant.test_pybullet_plant import ROBOTS, _env
 from tests.support.tools import require_module
@@ -24,13 +24,13 @@ from services.plant.mujoco_plant import MuJoCoPlant  # noqa: E402
 
 
 @pytest.fixture(scope="module", params=ROBOTS)
-def arm(request: pytest.FixtureRequest) -> tuple[RobotModel, TcpKinematics]:
+def arm(request: pytest.FixtureRequest) -> tuple[RobotModel, PinocchioKinematics]:
     model = robot_model(request.param)
-    return model, TcpKinematics(model)
+    return model, PinocchioKinematics.from_model(model)
 
 
 def test_static_force_is_k_e_times_penetration_and_the_drive_holds(
-    arm: tuple[RobotModel, TcpKinematics],
+    arm: tuple[RobotModel, PinocchioKinematics],
 ) -> None:
     """At rest the force is k_e·δ exactly, and the arm holds the commanded pose
     against 10 N to a micrometre (the PD servo of shared/notes/mujoco.md gave 44 µm)."""

@@ -10,12 +10,15 @@ import numpy as np
 import pybullet as pb
 import pytest
 
+from services.kinematics import PinocchioKinematics
 from services.models import RobotModel, robot_model
 from services.plant.arm import ArmPlant
 from services.plant.disturbance import DisturbanceConfig
 from services.plant.environment import Environment, Geometry, Material
-from services.plant.kinematics import TcpKinematics
 from services.plant.pybullet_plant import PlantConfig, PyBulletPlant
+
+#: A robot model and its kinematics.
+Arm = tuple[RobotModel, PinocchioKinematics]
 
 ROBOTS = ("ur5", "xmate7pro")
 #: Sliding speeds of the paper: flat / slope 5 (UR5) and 6.5 (Xmate) mm/s, curved 2 mm/s.
@@ -35,9 +38,9 @@ def plant_cls(request: pytest.FixtureRequest) -> type[ArmPlant]:
 
 
 @pytest.fixture(scope="module", params=ROBOTS)
-def arm(request: pytest.FixtureRequest) -> tuple[RobotModel, TcpKinematics]:
+def arm(request: pytest.FixtureRequest) -> Arm:
     model = robot_model(request.param)
-    return model, TcpKinematics(model)
+    return model, PinocchioKinematics.from_model(model)
 
 
 def _env(kind: str, k_e: float, friction: float = 0.3) -> Environment:
@@ -54,7 +57,7 @@ def _tangent(normal: np.ndarray) -> np.ndarray:
     return t / np.linalg.norm(t)
 
 
-def _drive(plant: ArmPlant, kin: TcpKinematics, twist: np.ndarray) -> None:
+def _drive(plant: ArmPlant, kin: PinocchioKinematics, twist: np.ndarray) -> None:
     """What the robot server does, minimally: qdot = J+ v at the measured joints."""
     plant.set_joint_velocity_targets(kin.qdot_for_twist(plant.truth().q, twist))
     plant.step()
@@ -63,7 +66,7 @@ def _drive(plant: ArmPlant, kin: TcpKinematics, twist: np.ndarray) -> None:
 @pytest.mark.parametrize("kind", ["flat", "slope", "curved"])
 @pytest.mark.parametrize("k_e", [1e3, 1e4, 1e5])
 def test_force_is_k_e_times_penetration_while_sliding(
-    arm: tuple[RobotModel, TcpKinematics], kind: str, k_e: float, plant_cls: type[ArmPlant]
+    arm: Arm, kind: str, k_e: float, plant_cls: type[ArmPlant]
 ) -> None:
     model, kin = arm
     pen = 10.0 / k_e  # about 10 N, the paper's desired force
@@ -90,7 +93,7 @@ def test_force_is_k_e_times_penetration_while_sliding(
 
 
 def test_cartesian_velocity_tracking_in_contact(
-    arm: tuple[RobotModel, TcpKinematics], plant_cls: type[ArmPlant]
+    arm: Arm, plant_cls: type[ArmPlant]
 ) -> None:
     model, kin = arm
     plant = plant_cls(model, _env("flat", 5e3), PlantConfig(start_height_m=-0.002))
@@ -112,7 +115,7 @@ def test_cartesian_velocity_tracking_in_contact(
         plant.close()
 
 
-def _record(plant_cls: type[ArmPlant], model: RobotModel, kin: TcpKinematics, seed: int,
+def _record(plant_cls: type[ArmPlant], model: RobotModel, kin: PinocchioKinematics, seed: int,
             n: int = 150) -> list[bytes]:
     cfg = PlantConfig(
         start_height_m=0.001,
@@ -136,7 +139,7 @@ def _record(plant_cls: type[ArmPlant], model: RobotModel, kin: TcpKinematics, se
 
 
 def test_same_seed_gives_bit_identical_truth(
-    arm: tuple[RobotModel, TcpKinematics], plant_cls: type[ArmPlant]
+    arm: Arm, plant_cls: type[ArmPlant]
 ) -> None:
     model, kin = arm
     a = _record(plant_cls, model, kin, 11)
@@ -220,7 +223,7 @@ def test_vibration_moves_the_tool_and_is_in_the_wrench() -> None:
 
 
 def test_sensor_and_base_wrenches_are_the_same_wrench(
-    arm: tuple[RobotModel, TcpKinematics], plant_cls: type[ArmPlant]
+    arm: Arm, plant_cls: type[ArmPlant]
 ) -> None:
     model, kin = arm
     plant = plant_cls(model, _env("slope", 8e3), PlantConfig(start_height_m=-0.001))
@@ -229,8 +232,8 @@ def test_sensor_and_base_wrenches_are_the_same_wrench(
         for _ in range(150):
             _drive(plant, kin, v)
         t = plant.truth()
-        p_tcp, _ = kin.fk(t.q)
-        p_s, r_s = kin.fk(t.q, model.sensor_frame)
+        p_tcp, _ = kin.pose(t.q)
+        p_s, r_s = kin.pose(t.q, model.sensor_frame)
         f, tau_tcp = t.wrench_base[:3], t.wrench_base[3:]
         np.testing.assert_allclose(p_tcp, t.tool_position_m, atol=1e-6)
         np.testing.assert_allclose(t.wrench_sensor[:3], r_s.T @ f, atol=1e-6)
@@ -316,7 +319,7 @@ def test_config_validation() -> None:
 
 
 def test_step_trace_is_the_truth_s_wrench_and_flags(
-    arm: tuple[RobotModel, TcpKinematics], plant_cls: type[ArmPlant]
+    arm: Arm, plant_cls: type[ArmPlant]
 ) -> None:
     """Between published truths the core reads step_trace(), not truth(): same bits."""
     model, kin = arm

@@ -13,7 +13,7 @@ import shutil
 
 import pytest
 
-__all__ = ["require_module", "require_root", "require_tool"]
+__all__ = ["require", "require_module", "require_root", "require_tool"]
 
 
 def _missing(what: str) -> None:
@@ -43,3 +43,9 @@ def require_module(name: str, install: str) -> None:
 
     if importlib.util.find_spec(name) is None:
         _missing(f"the {name} package is not installed: {install}")
+
+
+def require(problem: str | None) -> None:
+    """Skip (fail under CI) when ``problem`` says what is missing; nothing when None."""
+    if problem is not None:
+        _missing(problem)
