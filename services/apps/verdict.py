@@ -120,5 +120,7 @@ def judge_run(s: Scenario, out: Path, m: Mapping[str, Any], *,
     t, f = pressing_force(rec, normal_sensor=normal, t0_ns=int(m.get("t0_ns") or 0))
     v = judge(t, f, F_d=s.desired_force_N, steady_from_s=s.steady_from_s,
               stops=m.get("stop_event_counts") or {}, settle_time_s=m.get("settle_time_s"),
-              criterion=criterion)
+              criterion=criterion,
+              # A decided run (services/recorder/decided.py) ended before its steady window.
+              stopped_early=m.get("stopped_early_at_s") is not None)
     return v, run_warnings(m, tool_travel_m(rec), reject_examples(rec))

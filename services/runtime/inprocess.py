@@ -77,6 +77,8 @@ class InprocessSummary:
     timers: int = 0
     max_passes: int = 0
     published: dict[str, int] = field(default_factory=dict)
+    #: ``stop`` ended the run at ``final_ns``, before ``until_ns``.
+    stopped_early: bool = False
 
 
 def run_inprocess(
@@ -88,11 +90,15 @@ def run_inprocess(
     start_ns: int = 0,
     max_passes: int = DEFAULT_MAX_PASSES,
     check_contract: bool = True,
+    stop: Callable[[], bool] | None = None,
 ) -> InprocessSummary:
     """Run ``cores`` from ``start_ns`` to ``until_ns`` (inclusive); see the module doc.
 
     The schedule (:mod:`.schedule`) says which instant comes next and who is active in
     which pass; this loop hands the deliveries over in memory.
+
+    stop: asked after every instant; True ends the run there (a decided run,
+    ``services.recorder.decided``), with ``summary.stopped_early`` set.
     """
     if until_ns < start_ns:
         raise ValueError(f"until_ns {until_ns} is before start_ns {start_ns}")
@@ -114,6 +120,9 @@ def run_inprocess(
             summary.instants += 1
             summary.max_passes = max(summary.max_passes, instant.passes)
         summary.final_ns = T
+        if stop is not None and stop():
+            summary.stopped_early = T < until_ns
+            break
         # Every wake-up at T fired in the passes, none is before it: the earliest is next.
         T = next_instant(run.wake, until_ns)
     summary.published = run.published

@@ -230,7 +230,7 @@ class PointResult:
 #: Metrics copied into each point's result (the full metrics.json stays on disk).
 _METRIC_KEYS = ("mean_force_N", "std_force_N", "max_force_N", "peak_force_N", "peak_time_s",
                 "settle_time_s", "contact_time_s", "stop_event_counts", "rtf", "wall_s",
-                "n_samples", "n_steady")
+                "n_samples", "n_steady", "stopped_early_at_s")
 
 
 def _failed_verdict(F_d: float, why: str) -> dict[str, Any]:
@@ -268,6 +268,7 @@ def run_point(
     keep_recording: bool = False,
 ) -> PointResult:
     """Run one scenario point and judge it (module-level so a process pool can call it)."""
+    from services.apps.suite.criterion import decided_rule
     from services.apps.verdict import judge_run
     from services.config.scenario import load_scenario
     from services.launch import RunFailed, run_scenario
@@ -277,7 +278,9 @@ def run_point(
     out = Path(out_dir)
     t0 = time.monotonic()
     try:
-        m = run_scenario(s, runtime, out, controller_cmd=controller_cmd, quiet=True)
+        # A run whose verdict is final stops there (in-process: the run loop's).
+        m = run_scenario(s, runtime, out, controller_cmd=controller_cmd, quiet=True,
+                         decided=decided_rule(s.desired_force_N, criterion))
     except (RunFailed, OSError, RuntimeError) as exc:
         return PointResult(tuple(overrides), str(out), _failed_verdict(s.desired_force_N, str(exc)),
                            wall_s=time.monotonic() - t0, error=str(exc))
