@@ -14,8 +14,8 @@ from collections.abc import Callable
 
 import zenoh
 
-from protocol import ClockTick, DecodeError, Message, Topic
-from services.core import ServiceCore
+from protocol import ClockTick, DecodeError, Event, Message, Topic, encode
+from services.core import Outbound, ServiceCore
 from services.runtime.host import (
     HostError,
     HostOptions,
@@ -23,6 +23,23 @@ from services.runtime.host import (
     ServiceHost,
     Stopped,
     percentile,
+)
+from services.runtime.looptrace import (
+    DELIVERIES,
+    ENCODE,
+    LOOP,
+    PUT,
+    SPIN,
+    STALL_EVENTS_PER_S,
+    STALL_NS,
+    STATS,
+    STEP,
+    WAIT,
+    LoopTrace,
+    Quantiles,
+    describe,
+    phase_breakdown,
+    read_runqueue_ns,
 )
 from services.runtime.zenoh_session import LivelinessWatcher
 
@@ -55,9 +72,11 @@ class RealtimeHost(ServiceHost):
         if options.runtime != "realtime":
             raise ValueError("a RealtimeHost runs in realtime only")
         super().__init__(core, session, options)
-        self._fire_dev_ns: list[int] = []  # actual - scheduled, per timer
-        self._periods_ns: list[int] = []
-        self._devs: list[int] = []  # achieved - nominal period
+        # Histograms, not lists: sorting a run's samples at every ServiceStats cost
+        # ~1.5 ms per second of run, in one go, on the loop (a 90 ms stall at 60 s).
+        self._fire_dev_ns = Quantiles()  # actual - scheduled, per timer
+        self._periods_ns = Quantiles()
+        self._abs_devs = Quantiles()  # |achieved - nominal period|
         self._last_fire: tuple[int, int] | None = None  # (scheduled, actual), on the grid
         # A core's timer grid (k * period_ns). Link deliveries wake the same timer
         # off the grid; period statistics compare grid timers only, or a sensor with
@@ -66,6 +85,43 @@ class RealtimeHost(ServiceHost):
         self._grid_ns: int | None = grid if isinstance(grid, int) and grid > 0 else None
         self._grid_phase: int | None = None
         self._overruns = 0
+        #: where the loop's time goes (a group's members share the group's)
+        self.trace = LoopTrace()
+        self._trace_at_fire = self.trace.snapshot()
+        # The stats window (since the last ServiceStats): lateness, phases, stalls.
+        self._win_late: list[int] = []
+        self._win_stalls = 0
+        self._win_events = 0
+        self._win_trace = self._trace_at_fire
+        self._win_cb = (0, 0)
+        self._win_runq = read_runqueue_ns()
+        self._win_t = time.monotonic_ns()
+
+    def publish(self, outs: list[Outbound]) -> None:
+        # Encoding and the Zenoh put timed apart: a put held by congestion control
+        # (BLOCK toward a slow subscriber) shows as put time off CPU.
+        if not outs:
+            return
+        tr = self.trace
+        back = tr.switch(ENCODE)
+        for ob in outs:
+            data = encode(ob.message)
+            tr.switch(PUT)
+            self._pub(ob.topic, ob.suffix).put(data)
+            tr.switch(ENCODE)
+        tr.switch(back)
+
+    def _on_input(self, topic: Topic) -> Callable[[zenoh.Sample], None]:
+        inner = super()._on_input(topic)
+        tr = self.trace
+
+        def handle(sample: zenoh.Sample) -> None:
+            t = time.monotonic_ns()
+            inner(sample)
+            # Unlocked sums from Zenoh's threads: a lost increment is noise, not a fault.
+            tr.callbacks += 1
+            tr.callback_ns += time.monotonic_ns() - t
+        return handle
 
     def _deliver(self, topic: Topic, item: Message | DecodeError, arrival_ns: int) -> None:
         self.inbox.stream.append((arrival_ns, topic, item))
@@ -80,17 +136,41 @@ class RealtimeHost(ServiceHost):
 
     def _runtime_stats(self, v: dict[str, float]) -> None:
         if self._fire_dev_ns:
-            v["lateness_p50_ns"] = percentile(self._fire_dev_ns, 50)
-            v["lateness_p99_ns"] = percentile(self._fire_dev_ns, 99)
-            v["lateness_max_ns"] = float(max(self._fire_dev_ns))
+            v["lateness_p50_ns"] = self._fire_dev_ns.percentile(50)
+            v["lateness_p99_ns"] = self._fire_dev_ns.percentile(99)
+            v["lateness_max_ns"] = float(self._fire_dev_ns.max or 0)
         if self._periods_ns:
-            v["period_p50_ns"] = percentile(self._periods_ns, 50)
-            v["period_p99_ns"] = percentile(self._periods_ns, 99)
-            abs_devs = [abs(p) for p in self._devs]
-            v["period_dev_p50_ns"] = percentile(abs_devs, 50)
-            v["period_dev_p99_ns"] = percentile(abs_devs, 99)
-            v["period_max_dev_ns"] = float(max(abs_devs))
+            v["period_p50_ns"] = self._periods_ns.percentile(50)
+            v["period_p99_ns"] = self._periods_ns.percentile(99)
+            v["period_dev_p50_ns"] = self._abs_devs.percentile(50)
+            v["period_dev_p99_ns"] = self._abs_devs.percentile(99)
+            v["period_max_dev_ns"] = float(self._abs_devs.max or 0)
         v["overruns"] = float(self._overruns)
+        self._window_stats(v)
+
+    def _window_stats(self, v: dict[str, float]) -> None:
+        """``window.*``: the span since the previous ServiceStats, so the recording holds
+        a time series of lateness and of what the loop did (the figures above are the
+        run's)."""
+        tr = self.trace
+        snap = tr.snapshot()
+        t = time.monotonic_ns()
+        late = self._win_late
+        v["window.span_ns"] = float(t - self._win_t)
+        v["window.timers"] = float(len(late))
+        if late:
+            v["window.lateness_p99_ns"] = percentile(late, 99)
+            v["window.lateness_max_ns"] = float(max(late))
+        v["window.stalls"] = float(self._win_stalls)
+        v.update(phase_breakdown(snap, self._win_trace, "window."))
+        v["window.callbacks"] = float(tr.callbacks - self._win_cb[0])
+        v["window.callback_ns"] = float(tr.callback_ns - self._win_cb[1])
+        rq = read_runqueue_ns()
+        if rq is not None and self._win_runq is not None:
+            v["window.runqueue_ns"] = float(rq - self._win_runq)
+        self._win_late, self._win_stalls, self._win_events = [], 0, 0
+        self._win_trace, self._win_cb, self._win_runq, self._win_t = \
+            snap, (tr.callbacks, tr.callback_ns), rq, t
 
     def _main(self, watcher: LivelinessWatcher) -> None:
         self._run_realtime()
@@ -109,12 +189,16 @@ class RealtimeHost(ServiceHost):
             return time.monotonic_ns() - t0
 
         self._now = max(0, now())
+        tr = self.trace
+        tr.start()
         self.publish(core.start(self._now))
         until = self.opt.until_ns
         while True:
             w = core.next_wakeup_ns()
             with inbox.cond:
+                tr.switch(WAIT)
                 wait_until_due(inbox, lambda: bool(inbox.stream), w, until, now)
+                tr.switch(LOOP)
                 if inbox.stop:
                     return
                 items, inbox.stream = inbox.stream, []
@@ -124,22 +208,31 @@ class RealtimeHost(ServiceHost):
                 return
             w = core.next_wakeup_ns()
             if w is not None and not items:
+                tr.switch(SPIN)
                 while now() < w:  # spin the last SPIN_NS for a tight deadline
                     pass
+                tr.switch(LOOP)
             if w is not None and now() >= w:
                 actual = now()
                 self._record_fire(w, actual)
                 self._now = w
-                self.publish(core.on_timer(w))
+                tr.switch(STEP)
+                outs = core.on_timer(w)
+                tr.switch(LOOP)
+                self.publish(outs)
                 nw = core.next_wakeup_ns()
                 if nw is not None and nw <= now():
                     self._overruns += 1
             self._now = max(self._now, now())
+            tr.switch(STATS)
             self.maybe_stats()
+            tr.switch(LOOP)
 
     def _handle_arrivals(self, items: list[tuple[int, Topic, Message | DecodeError]],
                          t0: int) -> None:
         core = self.core
+        if items:
+            self.trace.switch(DELIVERIES)
         for arrival, topic, item in items:
             self._now = max(arrival - t0, self._now)
             if isinstance(item, DecodeError):
@@ -147,6 +240,8 @@ class RealtimeHost(ServiceHost):
                 self.publish(core.on_invalid(topic, item, self._now))
             elif item.source != self.name:
                 self.publish(core.on_message(topic, item, self._now))
+        if items:
+            self.trace.switch(LOOP)
 
     def _arrived_before(self, end_monotonic_ns: int) -> list[tuple[int, Topic,
                                                                    Message | DecodeError]]:
@@ -181,9 +276,35 @@ class RealtimeHost(ServiceHost):
                     raise HostError(f"no start tick within {self.opt.start_timeout_s:.0f} s")
                 self.inbox.cond.wait(left)
 
+    def _stall(self, scheduled: int, late: int,
+               snap: tuple[list[int], list[int]]) -> None:
+        """A timer ``late`` ns after its deadline: an event (a few per stats window)
+        with what the loop did since this core's previous timer."""
+        self._win_stalls += 1
+        if self._win_events >= STALL_EVENTS_PER_S or not self.opt.stats:
+            return
+        self._win_events += 1
+        tr = self.trace
+        back = tr.switch(STATS)
+        since = phase_breakdown(snap, self._trace_at_fire)
+        ev = Event(seq=self._host_msg_seq("stall"), stamp_ns=scheduled, source=self.name,
+                   kind="realtime_stall", severity="warning",
+                   detail=f"{self.name}: timer {late / 1e6:.1f} ms late; since its previous "
+                          f"timer: {describe(since)}",
+                   values={"lateness_ns": float(late), **since})
+        # Its own key (own seq): a core's events keep their sequence.
+        self._pub(Topic.EVENTS, f"timing/{self.name}").put(encode(ev))
+        tr.switch(back)
+
     def _record_fire(self, scheduled: int, actual: int) -> None:
         # Lateness counts every timer (deliveries too): it is the fidelity figure.
-        self._fire_dev_ns.append(actual - scheduled)
+        late = actual - scheduled
+        self._fire_dev_ns.add(late)
+        self._win_late.append(late)
+        snap = self.trace.snapshot()
+        if late > STALL_NS:
+            self._stall(scheduled, late, snap)
+        self._trace_at_fire = snap
         g = self._grid_ns
         if g is not None:
             # The grid's phase is the first timer's (the real cores' grids are
@@ -197,11 +318,7 @@ class RealtimeHost(ServiceHost):
             # Only consecutive grid instants make a period (a skipped one would
             # read as a double period).
             if g is None or scheduled - ps == g:
-                self._periods_ns.append(actual - pa)
-                self._devs.append((actual - pa) - (scheduled - ps))
+                self._periods_ns.add(actual - pa)
+                self._abs_devs.add(abs((actual - pa) - (scheduled - ps)))
         self._last_fire = (scheduled, actual)
-        if len(self._fire_dev_ns) > 100_000:  # bounded memory on long runs
-            del self._fire_dev_ns[:50_000]
-        if len(self._periods_ns) > 100_000:
-            del self._periods_ns[:50_000], self._devs[:50_000]
 

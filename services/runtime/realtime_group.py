@@ -36,6 +36,7 @@ from protocol import DecodeError, Message, Topic, key
 from services.core import DEFAULT_MAX_PASSES, SERVICE_ORDER, Outbound, ServiceCore
 from services.runtime.host import HostOptions, Inbox, Stopped
 from services.runtime.inprocess import CascadeError
+from services.runtime.looptrace import DELIVERIES, LOOP, SPIN, STATS, STEP, WAIT, LoopTrace
 from services.runtime.realtime import RealtimeHost, wait_until_due
 from services.runtime.zenoh_session import announce
 
@@ -55,6 +56,8 @@ class _Member(RealtimeHost):
         super().__init__(core, session, options)
         self.group = group
         self.inbox = group.inbox  # the zenoh callbacks wake the group's one loop
+        self.trace = group.trace  # one thread: one loop's phases for every member
+        self._trace_at_fire = self._win_trace = self.trace.snapshot()
         #: inputs that only processes elsewhere produce: subscribed on Zenoh
         self.subscribe: list[Topic] = []
         #: topic -> the members here that consume it
@@ -97,6 +100,7 @@ class RealtimeGroup:
         self.opt = options
         self.max_passes = max_passes
         self.inbox = Inbox()
+        self.trace = LoopTrace()
         #: (CLOCK_MONOTONIC arrival ns, member, topic, message | decode error), guarded by
         #: the inbox's lock
         self.stream: list[tuple[int, _Member, Topic, Message | DecodeError]] = []
@@ -162,6 +166,8 @@ class RealtimeGroup:
     def _handle_arrivals(self, items: list[tuple[int, _Member, Topic, Message | DecodeError]],
                          t0: int, now: Callable[[], int]) -> None:
         """What came over Zenoh, each at its arrival (later than any instant handled)."""
+        if items:
+            self.trace.switch(DELIVERIES)
         for arrival, m, topic, item in items:
             self._current = m
             m._now = max(arrival - t0, m._now)
@@ -172,6 +178,8 @@ class RealtimeGroup:
                 m.publish(m.core.on_message(topic, item, m._now))
             if any(x.pending for x in self.members):
                 self._instant(m._now, now, timers=False)
+        if items:
+            self.trace.switch(LOOP)
 
     def _fire_due(self, until_ns: int, now: Callable[[], int]) -> None:
         """Every instant with a timer due by ``until_ns``, in order (bounded: a core far
@@ -195,6 +203,8 @@ class RealtimeGroup:
 
         until = opt.until_ns
         start = max(0, now())
+        tr = self.trace
+        tr.start()
         for m in self.members:
             self._current = m
             m._now = start
@@ -209,7 +219,9 @@ class RealtimeGroup:
         while True:
             w = self._next_wakeup()
             with inbox.cond:
+                tr.switch(WAIT)
                 wait_until_due(inbox, lambda: bool(self.stream), w, until, now)
+                tr.switch(LOOP)
                 if inbox.stop:
                     return
                 items, self.stream = self.stream, []
@@ -228,13 +240,17 @@ class RealtimeGroup:
                 return
             w = self._next_wakeup()
             if w is not None and not items:
+                tr.switch(SPIN)
                 while now() < w:  # spin the last SPIN_NS for a tight deadline
                     pass
+            tr.switch(STEP)  # the cores' timers and in-memory deliveries (puts apart)
             self._fire_due(now(), now)
             t = now()
+            tr.switch(STATS)
             for m in self.members:
                 m._now = max(m._now, t)
                 m.maybe_stats()
+            tr.switch(LOOP)
 
     def run(self) -> int:
         rig, s = self.opt.rig, self.session

@@ -91,7 +91,7 @@ def test_a_late_group_still_handles_each_timer_at_its_instant() -> None:
     assert truth[-1] > 20 * MS - MS  # up to the end, late as it is
     assert wrench == [start + k * 4 * MS for k in range(len(wrench))]
     plant_host = group.members[0]  # SERVICE_ORDER first
-    assert plant_host.name == "plant" and max(plant_host._fire_dev_ns) > 2 * MS
+    assert plant_host.name == "plant" and (plant_host._fire_dev_ns.max or 0) > 2 * MS
 
 
 def test_a_group_needs_distinct_realtime_cores() -> None:

@@ -1,0 +1,169 @@
+"""Where a realtime loop's time goes, and what it was doing when a timer ran late.
+
+A realtime loop (a :class:`~services.runtime.realtime.RealtimeHost`'s, or a
+:class:`~services.runtime.realtime_group.RealtimeGroup`'s shared by its cores) is
+always in exactly one :data:`PHASES` entry; :meth:`LoopTrace.switch` charges the
+wall and this thread's CPU time since the last switch to the phase it leaves. Wall
+minus CPU in a phase other than ``wait`` is time the thread was ready but not
+running: on the OS run queue (``/proc/thread-self/schedstat`` tells that part),
+or blocked on a lock (the GIL, a Zenoh put held by congestion control).
+
+:class:`Quantiles` keeps a run's whole distribution of lateness or period samples
+in a bounded histogram, so a percentile costs the same at the 60th second as at
+the 1st (the lists it replaced were sorted at every ``ServiceStats``: see
+docs/BENCHMARKS.md, issue 27).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable
+
+__all__ = [
+    "PHASES",
+    "STALL_EVENTS_PER_S",
+    "STALL_NS",
+    "LoopTrace",
+    "Quantiles",
+    "describe",
+    "phase_breakdown",
+    "read_runqueue_ns",
+]
+
+#: What a realtime loop can be doing. ``wait``: asleep on its inbox (between timers);
+#: ``spin``: the last :data:`~services.runtime.realtime.SPIN_NS` before a deadline;
+#: ``deliveries``: a core handling messages; ``step``: a core's timer;
+#: ``encode``: messages to bytes; ``put``: Zenoh puts (may block: congestion control);
+#: ``stats``: ServiceStats and stall events; ``loop``: the loop's own bookkeeping.
+PHASES: tuple[str, ...] = ("wait", "spin", "deliveries", "step", "encode", "put", "stats",
+                           "loop")
+WAIT, SPIN, DELIVERIES, STEP, ENCODE, PUT, STATS, LOOP = range(len(PHASES))
+
+#: A timer this late is a stall: it gets an event naming where the time went (ns).
+STALL_NS = 2_000_000
+#: At most this many stall events per service and stats interval (the rest counted):
+#: a loop far behind must not add a put per late timer to its load.
+STALL_EVENTS_PER_S = 5
+
+
+def read_runqueue_ns() -> int | None:
+    """Time the calling thread has spent ready on a run queue, not running (ns), from
+    ``/proc/thread-self/schedstat``; None where the kernel does not provide it."""
+    try:
+        with open("/proc/thread-self/schedstat", encoding="ascii") as f:
+            return int(f.read().split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+class LoopTrace:
+    """Wall and CPU time per phase of one loop thread (cumulative, ns)."""
+
+    __slots__ = ("_c", "_t", "callback_ns", "callbacks", "cpu", "phase", "wall")
+
+    def __init__(self) -> None:
+        self.wall = [0] * len(PHASES)
+        self.cpu = [0] * len(PHASES)
+        self.phase = LOOP
+        self._t = time.monotonic_ns()
+        self._c = time.thread_time_ns()
+        #: Zenoh callbacks into this loop's inbox: count and wall time in them. They
+        #: run on Zenoh's threads, holding the GIL the loop needs.
+        self.callbacks = 0
+        self.callback_ns = 0
+
+    def start(self) -> None:
+        """Begin timing on the calling thread (the loop's), in ``loop``."""
+        self._t = time.monotonic_ns()
+        self._c = time.thread_time_ns()
+        self.phase = LOOP
+
+    def switch(self, phase: int) -> int:
+        """Enter ``phase``; returns the phase left (to switch back to)."""
+        t = time.monotonic_ns()
+        c = time.thread_time_ns()
+        p = self.phase
+        self.wall[p] += t - self._t
+        self.cpu[p] += c - self._c
+        self._t, self._c, self.phase = t, c, phase
+        return p
+
+    def snapshot(self) -> tuple[list[int], list[int]]:
+        """Copies of the cumulative (wall, cpu) per phase, the current phase charged."""
+        self.switch(self.phase)
+        return list(self.wall), list(self.cpu)
+
+
+def phase_breakdown(now: tuple[list[int], list[int]], then: tuple[list[int], list[int]],
+                    prefix: str = "") -> dict[str, float]:
+    """``{prefix}<phase>_ns`` (wall) and ``{prefix}<phase>_offcpu_ns`` (wall - CPU) of the
+    span between two snapshots; phases with no time left out."""
+    out: dict[str, float] = {}
+    for i, name in enumerate(PHASES):
+        wall = now[0][i] - then[0][i]
+        if wall <= 0:
+            continue
+        out[f"{prefix}{name}_ns"] = float(wall)
+        if i != WAIT:  # asleep is off CPU by design
+            out[f"{prefix}{name}_offcpu_ns"] = float(max(0, wall - (now[1][i] - then[1][i])))
+    return out
+
+
+def describe(breakdown: dict[str, float], top: int = 3) -> str:
+    """The largest phases of a :func:`phase_breakdown`, in words (ms)."""
+    walls = sorted(((v, k[:-3]) for k, v in breakdown.items()
+                    if k.endswith("_ns") and not k.endswith("_offcpu_ns")), reverse=True)
+    parts = []
+    for v, name in walls[:top]:
+        off = breakdown.get(f"{name}_offcpu_ns")
+        parts.append(f"{name} {v / 1e6:.1f} ms" + (f" ({off / 1e6:.1f} off CPU)"
+                                                   if off is not None else ""))
+    return ", ".join(parts)
+
+
+def _bucket(v: int) -> int:
+    """``v`` to 3 significant digits (exact below 1000): about 900 buckets a decade."""
+    a = -v if v < 0 else v
+    if a < 1000:
+        return v
+    step = 10 ** (len(str(a)) - 3)
+    q = (a + step // 2) // step * step
+    return -q if v < 0 else q
+
+
+class Quantiles:
+    """A bounded histogram of integer samples (ns): count, exact max, nearest-rank
+    percentiles to 3 significant digits. Adding is O(1); a percentile sorts the
+    distinct buckets (hundreds), never the samples."""
+
+    __slots__ = ("_counts", "max", "n")
+
+    def __init__(self, samples: Iterable[int] = ()) -> None:
+        self._counts: dict[int, int] = {}
+        self.n = 0
+        self.max: int | None = None
+        for v in samples:
+            self.add(v)
+
+    def add(self, v: int) -> None:
+        b = _bucket(v)
+        self._counts[b] = self._counts.get(b, 0) + 1
+        self.n += 1
+        if self.max is None or v > self.max:
+            self.max = v
+
+    def __len__(self) -> int:
+        return self.n
+
+    def percentile(self, q: float) -> float:
+        """Nearest-rank percentile, as :func:`~services.runtime.host.percentile` (0 when
+        empty)."""
+        if not self.n:
+            return 0.0
+        rank = min(self.n - 1, max(0, round(q / 100.0 * (self.n - 1))))
+        seen = 0
+        for b in sorted(self._counts):
+            seen += self._counts[b]
+            if seen > rank:
+                return float(b)
+        return float(max(self._counts))
