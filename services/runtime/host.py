@@ -133,6 +133,9 @@ class ServiceHost(ABC):
         self._pubs: dict[tuple[Topic, str], Any] = {}
         self._host_seq: dict[str, int] = {}
         self._now = 0
+        #: ServiceStats go out at phase + k * STATS_INTERVAL_NS (a realtime group
+        #: staggers its members' phases: no burst of several stats in one loop turn)
+        self.stats_phase_ns = 0
         self._next_stats_ns = STATS_INTERVAL_NS
         #: what the waiting thread waits for (inbox lock held); None: wake always
         self._waiting: Callable[[], bool] | None = None
@@ -197,7 +200,9 @@ class ServiceHost(ABC):
     def maybe_stats(self) -> None:
         if self.opt.stats and self._now >= self._next_stats_ns:
             self.publish_stats()
-            self._next_stats_ns = (self._now // STATS_INTERVAL_NS + 1) * STATS_INTERVAL_NS
+            ph = self.stats_phase_ns
+            self._next_stats_ns = ((self._now - ph) // STATS_INTERVAL_NS + 1) * STATS_INTERVAL_NS \
+                + ph
 
     # -- receiving ------------------------------------------------------------------------
     @abstractmethod

@@ -19,6 +19,8 @@ from __future__ import annotations
 import time
 from collections.abc import Iterable
 
+import numpy as np
+
 __all__ = [
     "PHASES",
     "STALL_EVENTS_PER_S",
@@ -121,33 +123,45 @@ def describe(breakdown: dict[str, float], top: int = 3) -> str:
     return ", ".join(parts)
 
 
+#: Values below this are their own bucket (ns); above, 3 significant digits.
+_EXACT = 1000
+#: Buckets per decade above _EXACT (mantissas 100..999), decades kept (up to 10^13 ns).
+_PER_DECADE, _DECADES = 900, 11
+_N_BUCKETS = _EXACT + _PER_DECADE * _DECADES
+
+
 def _bucket(v: int) -> int:
-    """``v`` to 3 significant digits (exact below 1000): about 900 buckets a decade."""
-    a = -v if v < 0 else v
-    if a < 1000:
-        return v
-    step = 10 ** (len(str(a)) - 3)
-    q = (a + step // 2) // step * step
-    return -q if v < 0 else q
+    """The bucket of ``v`` >= 0: exact below 1000, else truncated to 3 significant digits."""
+    if v < _EXACT:
+        return v if v > 0 else 0
+    e = len(str(v)) - 3
+    return min(_N_BUCKETS - 1, _EXACT + (e - 1) * _PER_DECADE + v // 10 ** e - 100)
+
+
+def _bucket_value(i: int) -> int:
+    if i < _EXACT:
+        return i
+    e, m = divmod(i - _EXACT, _PER_DECADE)
+    return (m + 100) * 10 ** (e + 1)
 
 
 class Quantiles:
-    """A bounded histogram of integer samples (ns): count, exact max, nearest-rank
-    percentiles to 3 significant digits. Adding is O(1); a percentile sorts the
-    distinct buckets (hundreds), never the samples."""
+    """A fixed histogram of integer samples >= 0 (ns; a negative one counts as 0): count,
+    exact max, nearest-rank percentiles exact below 1 µs and to 3 significant digits
+    (truncated) above. Adding is O(1); a percentile is one cumulative sum over the
+    ~11,000 buckets in numpy (tens of µs), whatever the number of samples."""
 
     __slots__ = ("_counts", "max", "n")
 
     def __init__(self, samples: Iterable[int] = ()) -> None:
-        self._counts: dict[int, int] = {}
+        self._counts = np.zeros(_N_BUCKETS, dtype=np.int64)
         self.n = 0
         self.max: int | None = None
         for v in samples:
             self.add(v)
 
     def add(self, v: int) -> None:
-        b = _bucket(v)
-        self._counts[b] = self._counts.get(b, 0) + 1
+        self._counts[_bucket(v)] += 1
         self.n += 1
         if self.max is None or v > self.max:
             self.max = v
@@ -161,9 +175,5 @@ class Quantiles:
         if not self.n:
             return 0.0
         rank = min(self.n - 1, max(0, round(q / 100.0 * (self.n - 1))))
-        seen = 0
-        for b in sorted(self._counts):
-            seen += self._counts[b]
-            if seen > rank:
-                return float(b)
-        return float(max(self._counts))
+        i = int(np.searchsorted(np.cumsum(self._counts), rank, side="right"))
+        return float(_bucket_value(i))

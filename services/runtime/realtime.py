@@ -22,7 +22,6 @@ from services.runtime.host import (
     Inbox,
     ServiceHost,
     Stopped,
-    percentile,
 )
 from services.runtime.looptrace import (
     DELIVERIES,
@@ -89,7 +88,7 @@ class RealtimeHost(ServiceHost):
         self.trace = LoopTrace()
         self._trace_at_fire = self.trace.snapshot()
         # The stats window (since the last ServiceStats): lateness, phases, stalls.
-        self._win_late: list[int] = []
+        self._win_late = Quantiles()
         self._win_stalls = 0
         self._win_events = 0
         self._win_trace = self._trace_at_fire
@@ -159,8 +158,8 @@ class RealtimeHost(ServiceHost):
         v["window.span_ns"] = float(t - self._win_t)
         v["window.timers"] = float(len(late))
         if late:
-            v["window.lateness_p99_ns"] = percentile(late, 99)
-            v["window.lateness_max_ns"] = float(max(late))
+            v["window.lateness_p99_ns"] = late.percentile(99)
+            v["window.lateness_max_ns"] = float(late.max or 0)
         v["window.stalls"] = float(self._win_stalls)
         v.update(phase_breakdown(snap, self._win_trace, "window."))
         v["window.callbacks"] = float(tr.callbacks - self._win_cb[0])
@@ -168,7 +167,7 @@ class RealtimeHost(ServiceHost):
         rq = read_runqueue_ns()
         if rq is not None and self._win_runq is not None:
             v["window.runqueue_ns"] = float(rq - self._win_runq)
-        self._win_late, self._win_stalls, self._win_events = [], 0, 0
+        self._win_late, self._win_stalls, self._win_events = Quantiles(), 0, 0
         self._win_trace, self._win_cb, self._win_runq, self._win_t = \
             snap, (tr.callbacks, tr.callback_ns), rq, t
 
@@ -300,7 +299,7 @@ class RealtimeHost(ServiceHost):
         # Lateness counts every timer (deliveries too): it is the fidelity figure.
         late = actual - scheduled
         self._fire_dev_ns.add(late)
-        self._win_late.append(late)
+        self._win_late.add(late)
         snap = self.trace.snapshot()
         if late > STALL_NS:
             self._stall(scheduled, late, snap)

@@ -34,7 +34,7 @@ import zenoh
 
 from protocol import DecodeError, Message, Topic, key
 from services.core import DEFAULT_MAX_PASSES, SERVICE_ORDER, Outbound, ServiceCore
-from services.runtime.host import HostOptions, Inbox, Stopped
+from services.runtime.host import STATS_INTERVAL_NS, HostOptions, Inbox, Stopped
 from services.runtime.inprocess import CascadeError
 from services.runtime.looptrace import DELIVERIES, LOOP, SPIN, STATS, STEP, WAIT, LoopTrace
 from services.runtime.realtime import RealtimeHost, wait_until_due
@@ -106,6 +106,9 @@ class RealtimeGroup:
         self.stream: list[tuple[int, _Member, Topic, Message | DecodeError]] = []
         ordered = sorted(cores, key=lambda c: SERVICE_ORDER.index(c.name))
         self.members = [_Member(c, session, options, self) for c in ordered]
+        for i, m in enumerate(self.members):  # one member's stats per loop turn at most
+            m.stats_phase_ns = i * STATS_INTERVAL_NS // len(self.members)
+            m._next_stats_ns = STATS_INTERVAL_NS + m.stats_phase_ns
         self._wire()
         self._current: _Member | None = None
 

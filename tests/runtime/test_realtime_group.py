@@ -49,9 +49,10 @@ def test_a_group_of_every_core_publishes_what_inprocess_does() -> None:
     run_inprocess(build_cores(s, runtime="realtime"), s.duration_ns,
                   lambda k, _m, b: ref[k].append(b), rig=s.rig)
     session = _RecordingSession()
+    cores = build_cores(s, runtime="realtime")  # before t0: loading a plant takes a while
     # Time 0 a little ahead, as the launcher's start tick sets it: the cores start at 0.
     t0 = time.monotonic_ns() + 20 * MS
-    group = RealtimeGroup(build_cores(s, runtime="realtime"), session,  # type: ignore[arg-type]
+    group = RealtimeGroup(cores, session,  # type: ignore[arg-type]
                           HostOptions(rig=s.rig, runtime="realtime", until_ns=s.duration_ns,
                                       stats=False, t0_ns=t0))
     group._loop()
