@@ -88,6 +88,24 @@ def test_realtime_timing_warnings_name_each_late_service() -> None:
     assert realtime_timing_warnings({}) == []
 
 
+def test_realtime_warnings_name_the_cause_and_the_machine() -> None:
+    from services.launch.run import machine_line, realtime_timing_warnings
+
+    m = {"service_period": {"plant": {"lateness_p99_ns": 30e6, "lateness_max_ns": 50e6,
+                                      "overruns": 9.0}},
+         "realtime_timing": {"plant": {"phase": "put", "offcpu_share": 0.9,
+                                       "runqueue_share_of_offcpu": 0.95}},
+         "machine_probe": {"period_ns": 10e6, "n": 3000, "p50_ns": 1e3, "p99_ns": 4.2e6,
+                           "max_ns": 9e6, "load_avg_1min": 7.5}}
+    (line,) = realtime_timing_warnings(m)
+    assert "mostly in put (90 % of it off CPU, on the OS run queue" in line
+    m["realtime_timing"]["plant"]["runqueue_share_of_offcpu"] = 0.1
+    assert "blocked on the GIL" in realtime_timing_warnings(m)[0]
+    assert machine_line(m) == ("machine: a bare sleep-then-spin loop (every 10 ms, 3000 "
+                               "deadlines) was late by 4.200 ms at p99, max 9.0 ms (load avg 7.50)")
+    assert machine_line({}) is None
+
+
 def test_paper_takes_a_smoke_duration() -> None:
     args = build_parser().parse_args(["paper", "--only", "group2_flat", "--duration", "2"])
     assert args.duration == 2.0 and args.only == ["group2_flat"]

@@ -1,7 +1,8 @@
 """``forcehil bench``: run the benchmark scripts and print their tables.
 
 ``--what`` (repeatable) picks from plant | speed | transport | realtime | scale |
-targets (default: transport and realtime, the quick timing figures); ``targets`` is
+machine | targets (``machine``: a bare 1 ms loop's lateness, what this machine allows
+now; default: transport and realtime, the quick timing figures); ``targets`` is
 every row of issue 16's table in one sequence (about 20 minutes: it runs the paper
 and a suite). Each benchmark is a
 script in ``benchmarks/`` that prints figures measured side by side in one run;
@@ -21,7 +22,8 @@ from types import ModuleType
 
 __all__ = ["BENCHES", "bench_command"]
 
-BENCHES: tuple[str, ...] = ("plant", "speed", "transport", "realtime", "scale", "targets")
+BENCHES: tuple[str, ...] = ("plant", "speed", "transport", "realtime", "scale", "machine",
+                             "targets")
 REPO = Path(__file__).resolve().parents[2]
 BENCH_DIR = REPO / "benchmarks"
 
@@ -77,6 +79,8 @@ def bench_command(args: argparse.Namespace) -> int:
             # Both layouts side by side: docs/BENCHMARKS.md quotes them together.
             table = mod.format_tables(mod.run(out=out / "realtime",
                                               layouts=("separate", "shared")))
+        elif w == "machine":
+            table = mod.format_tables(mod.run())
         else:
             table = mod.format_tables(mod.run(out=out / "scale"))
         print(table, flush=True)

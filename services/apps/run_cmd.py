@@ -10,7 +10,12 @@ from pathlib import Path
 from services.config.scenario import Scenario, dump_scenario, load_scenario
 from services.launch.errors import RunFailed
 from services.launch.networked import NetworkOptions
-from services.launch.run import default_out_dir, realtime_timing_warnings, run_scenario
+from services.launch.run import (
+    default_out_dir,
+    machine_line,
+    realtime_timing_warnings,
+    run_scenario,
+)
 
 __all__ = ["network_options", "run_command", "service_command", "show_command"]
 
@@ -53,15 +58,21 @@ def run_command(args: argparse.Namespace) -> int:
     print(f"wrote {out}/recording.mcap, metrics.json, force.png")
     if args.runtime == "realtime":
         late = realtime_timing_warnings(m)
+        machine = machine_line(m)
         if late:
             hint = "" if args.shared_emulator else \
                 " (--shared-emulator runs the emulated hardware in one process: fewer on few cores)"
             print("forcehil run: warning: realtime timing was not kept (more processes than "
                   "free cores, or a slow core), so the run's periods and latencies are not "
-                  f"the configured ones; --runtime lockstep gives them exactly{hint}:",
-                  file=sys.stderr)
+                  f"the configured ones; --runtime lockstep gives them exactly{hint}; "
+                  "see lateness.png and docs/runtimes.md:", file=sys.stderr)
             for line in late:
                 print(f"    {line}", file=sys.stderr)
+            if machine:
+                print(f"    {machine}", file=sys.stderr)
+        elif machine:
+            print(f"forcehil run: realtime timers kept within 1 ms at p99; {machine}",
+                  file=sys.stderr)
     return 0
 
 

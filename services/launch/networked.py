@@ -26,7 +26,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -48,6 +48,7 @@ from services.launch.environment import child_command, controller_env, role_env
 from services.launch.errors import RunFailed
 from services.launch.supervise import CONTROLLER_GRACE_S
 from services.recorder.outputs import finish_run
+from services.runtime import machine_probe
 from services.runtime.external import ExternalController
 from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S, HostOptions
 from services.runtime.local_host import LocalHost, local_hosts
@@ -172,6 +173,8 @@ class _Rig:
         self.hosted = runtime == "lockstep" and not separate
         #: realtime: the emulated hardware in one child process
         self.shared = runtime == "realtime" and shared
+        #: realtime: the bare loop's lateness beside the run (machine_probe), if measured
+        self.machine: dict[str, Any] | None = None
         self.progress = progress
         self.procs: list[ServiceProcess] = []
         self.logs = out / "logs"
@@ -335,6 +338,8 @@ class _Rig:
             missing = sorted(set(names) - self.watcher.alive())
             raise RunFailed(f"services {missing} not alive within 120 s")
         self.recorder_sees([n for n in names if n != "recorder"])
+        # What the machine allows meanwhile, measured beside the rig (the run's warnings).
+        probe = machine_probe.start_beside(self.s.duration_s)
         t0 = publish_start(self.session, self.s)
         end = t0 + self.s.duration_ns
         death: str | None = None
@@ -349,6 +354,8 @@ class _Rig:
             lost = [n for n in names if n not in self.watcher.alive()]
             if death is None and lost and time.monotonic_ns() < end - 200_000_000:
                 death = f"service {', '.join(lost)} died during the run"
+        result = machine_probe.collect(probe)
+        self.machine = asdict(result) if result is not None else None
         if death is not None:
             self._hold_after_death(end)
             raise RunFailed(death)
@@ -448,6 +455,7 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
         "service_exit_codes": {p.name: p.popen.returncode for p in rig.procs},
         "controller_cmd": controller_cmd,
         "recording_complete": failure is None,
+        **({"machine_probe": rig.machine} if rig.machine is not None else {}),
     })
     if failure:
         raise RunFailed(failure)

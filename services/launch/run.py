@@ -21,8 +21,8 @@ from services.launch.networked import NetworkOptions, run_networked
 from services.recorder.outputs import RecorderSink, finish_run, run_metadata
 from services.runtime.inprocess import run_inprocess
 
-__all__ = ["LATENESS_WARN_NS", "RUNTIMES", "default_out_dir", "realtime_timing_warnings",
-           "run_scenario"]
+__all__ = ["LATENESS_WARN_NS", "RUNTIMES", "default_out_dir", "machine_line",
+           "realtime_timing_warnings", "run_scenario"]
 
 RUNTIMES: tuple[str, ...] = ("lockstep", "realtime", "inprocess")
 
@@ -96,12 +96,36 @@ LATENESS_WARN_NS = 1_000_000
 def realtime_timing_warnings(metrics: Mapping[str, Any],
                              lateness_warn_ns: float = LATENESS_WARN_NS) -> list[str]:
     """One line per realtime service whose timers ran late: p99 lateness above
-    ``lateness_warn_ns`` (each service's ServiceStats, ``service_period`` in metrics)."""
+    ``lateness_warn_ns`` (each service's ServiceStats, ``service_period`` in metrics),
+    with what its loop was doing before its late timers (``realtime_timing``)."""
     out = []
+    causes = metrics.get("realtime_timing") or {}
     for name, v in sorted((metrics.get("service_period") or {}).items()):
         p99 = v.get("lateness_p99_ns")
         if isinstance(p99, (int, float)) and p99 > lateness_warn_ns:
             mx = v.get("lateness_max_ns") or 0.0
             out.append(f"{name}: timers late by {p99 / 1e6:.1f} ms at p99 (max {mx / 1e6:.1f} ms),"
-                       f" {v.get('overruns', 0):.0f} overruns")
+                       f" {v.get('overruns', 0):.0f} overruns{_cause(causes.get(name) or {})}")
     return out
+
+
+def _cause(c: Mapping[str, Any]) -> str:
+    """Where the time went before the late timers, in words (empty when unknown)."""
+    phase = c.get("phase")
+    if not isinstance(phase, str):
+        return ""
+    off = float(c.get("offcpu_share", 0.0))
+    rq = c.get("runqueue_share_of_offcpu")
+    where = f"; before them the loop was mostly in {phase} ({100 * off:.0f} % of it off CPU"
+    if isinstance(rq, (int, float)) and off > 0.5:
+        where += (", on the OS run queue: the CPUs were busy" if rq > 0.5 else
+                  ", not on the run queue: blocked on the GIL or a held Zenoh put")
+    return where + ")"
+
+
+def machine_line(metrics: Mapping[str, Any]) -> str | None:
+    """The bare loop's lateness beside a realtime run (``machine_probe``), in words."""
+    from services.runtime.machine_probe import machine_line as line
+
+    probe = metrics.get("machine_probe")
+    return line(probe) if isinstance(probe, dict) else None

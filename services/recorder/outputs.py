@@ -240,8 +240,10 @@ def finish_run(s: Scenario, runtime: str, out: Path, wall_s: float,
     if runtime == "realtime":  # beside force.png: timer lateness against time
         from services.recorder.timing_plot import write_lateness_plot
 
-        write_lateness_plot(out / "recording.mcap", out, f"{s.name} ({runtime}): timer lateness",
-                            int(metrics.get("t0_ns") or 0))
+        timing = write_lateness_plot(out / "recording.mcap", out,
+                                     f"{s.name} ({runtime}): timer lateness",
+                                     int(metrics.get("t0_ns") or 0))
+        extra = {**(extra or {}), "realtime_timing": timing}
     if extra:
         metrics.update(extra)
         write_metrics(metrics, out / "metrics.json")

@@ -15,7 +15,8 @@ from pathlib import Path
 from protocol import Event, ServiceStats
 from services.recorder.mcap_writer import RecordedMessage, read_recording
 
-__all__ = ["STALL_KIND", "TimingSeries", "plot_lateness", "timing_series", "write_lateness_plot"]
+__all__ = ["STALL_KIND", "TimingSeries", "plot_lateness", "stall_cause", "timing_series",
+           "timing_summary", "write_lateness_plot"]
 
 STALL_KIND = "realtime_stall"
 
@@ -26,6 +27,8 @@ class TimingSeries:
 
     t_s: list[float] = field(default_factory=list)
     timers: list[int] = field(default_factory=list)
+    #: per window: timers later than STALL_NS (events are rate-limited, this is not)
+    stalls_n: list[int] = field(default_factory=list)
     p99_ms: list[float] = field(default_factory=list)
     max_ms: list[float] = field(default_factory=list)
     #: per window: the phases' wall time (ms), keyed by phase name
@@ -43,6 +46,7 @@ def timing_series(recording: Iterable[RecordedMessage], t0_ns: int = 0,
             s = out.setdefault(m.source, TimingSeries())
             s.t_s.append((m.stamp_ns - t0_ns) / 1e9)
             s.timers.append(int(m.values["window.timers"]))
+            s.stalls_n.append(int(m.values.get("window.stalls", 0)))
             s.p99_ms.append(m.values.get("window.lateness_p99_ns", 0.0) / 1e6)
             s.max_ms.append(m.values.get("window.lateness_max_ns", 0.0) / 1e6)
             s.phases_ms.append({k[len("window."):-len("_ns")]: v / 1e6
@@ -52,6 +56,38 @@ def timing_series(recording: Iterable[RecordedMessage], t0_ns: int = 0,
         elif isinstance(m, Event) and m.kind == STALL_KIND:
             out.setdefault(m.source, TimingSeries()).stalls.append(m)
     return out
+
+
+def stall_cause(s: TimingSeries) -> dict[str, float | str]:
+    """What the loop did before a service's late timers, summed over its stall events:
+    the phase with the most wall time, the share of that time off CPU, and over the
+    run's windows the share of off-CPU time that was on the OS run queue."""
+    wall: dict[str, float] = {}
+    off = 0.0
+    for ev in s.stalls:
+        for k, v in ev.values.items():
+            if k.endswith("_offcpu_ns"):
+                off += v
+            elif k.endswith("_ns") and k not in ("lateness_ns", "wait_ns"):
+                wall[k[:-3]] = wall.get(k[:-3], 0.0) + v
+    total = sum(wall.values())
+    out: dict[str, float | str] = {"stalls": float(sum(s.stalls_n)),
+                                   "stall_events": float(len(s.stalls))}
+    if total > 0:
+        top = max(wall, key=lambda k: wall[k])
+        out.update(phase=top, phase_share=wall[top] / total, offcpu_share=off / total)
+    win_off = sum(v for ph in s.phases_ms for k, v in ph.items()
+                  if k.endswith("_offcpu") and not k.startswith("wait"))
+    win_rq = sum(ph.get("runqueue", 0.0) for ph in s.phases_ms)
+    if win_off > 0:
+        out["runqueue_share_of_offcpu"] = min(1.0, win_rq / win_off)
+    return out
+
+
+def timing_summary(series: Mapping[str, TimingSeries]) -> dict[str, dict[str, float | str]]:
+    """:func:`stall_cause` of every service with timers (for metrics.json and warnings)."""
+    return {name: stall_cause(s) for name, s in sorted(series.items())
+            if any(s.timers) or s.stalls}
 
 
 def plot_lateness(series: Mapping[str, TimingSeries], path: Path, title: str = "",
@@ -84,11 +120,13 @@ def plot_lateness(series: Mapping[str, TimingSeries], path: Path, title: str = "
     return path
 
 
-def write_lateness_plot(recording_path: Path, out_dir: Path, title: str = "",
-                        t0_ns: int = 0) -> Path | None:
-    """``lateness.png`` beside ``force.png`` when the recording has realtime windows."""
+def write_lateness_plot(recording_path: Path, out_dir: Path, title: str = "", t0_ns: int = 0,
+                        ) -> dict[str, dict[str, float | str]]:
+    """``lateness.png`` beside ``force.png`` when the recording has realtime windows;
+    returns the :func:`timing_summary` (empty without windows)."""
     rec = read_recording(recording_path, types=(ServiceStats, Event))
     series = timing_series(rec, t0_ns)
     if not any(any(s.timers) for s in series.values()):
-        return None
-    return plot_lateness(series, out_dir / "lateness.png", title, t0_ns)
+        return {}
+    plot_lateness(series, out_dir / "lateness.png", title, t0_ns)
+    return timing_summary(series)

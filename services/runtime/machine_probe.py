@@ -1,0 +1,100 @@
+"""What this machine allows right now: a bare loop's lateness against its deadlines.
+
+The loop does what a realtime host does between its timers, and nothing else:
+sleep until :data:`~services.runtime.realtime.SPIN_NS` before an absolute
+deadline on ``CLOCK_MONOTONIC``, spin to it, note how late it got there. Its
+lateness is the floor of any realtime service's on the same machine at the
+same moment (scheduling, VM stalls, other load); a rig's lateness far above it
+is the rig's own doing.
+
+``forcehil bench --what machine`` runs it alone (1 kHz, like the plant); a
+realtime run (``forcehil run --runtime realtime``) runs it beside the rig in a
+process of its own at :data:`BESIDE_PERIOD_NS` (a lighter load than the rig's
+own loops) and prints its figures with the rig's.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass
+
+from services.runtime.realtime import SPIN_NS
+
+__all__ = ["BESIDE_PERIOD_NS", "ProbeResult", "bare_loop", "collect", "machine_line",
+           "print_json", "start_beside"]
+
+#: The period of the probe that runs beside a realtime rig (10 ms: ~2 % of a core).
+BESIDE_PERIOD_NS = 10_000_000
+
+
+@dataclass(frozen=True)
+class ProbeResult:
+    """Lateness (actual - deadline, ns) of a bare sleep-then-spin loop."""
+
+    period_ns: int
+    n: int
+    p50_ns: float
+    p99_ns: float
+    max_ns: float
+    load_avg_1min: float
+
+
+def _pct(xs: list[int], q: float) -> float:
+    s = sorted(xs)
+    return float(s[min(len(s) - 1, max(0, round(q / 100.0 * (len(s) - 1))))]) if s else 0.0
+
+
+def bare_loop(duration_s: float, period_ns: int = 1_000_000,
+              spin_ns: int = SPIN_NS) -> ProbeResult:
+    """Run the bare loop for ``duration_s`` on deadlines ``k * period_ns``."""
+    if duration_s <= 0 or period_ns <= 0:
+        raise ValueError("duration_s and period_ns must be > 0")
+    late: list[int] = []
+    t0 = time.monotonic_ns()
+    n = max(1, int(duration_s * 1e9 // period_ns))
+    for k in range(1, n + 1):  # bounded: n deadlines
+        deadline = t0 + k * period_ns
+        left = deadline - spin_ns - time.monotonic_ns()
+        if left > 0:
+            time.sleep(left / 1e9)
+        while time.monotonic_ns() < deadline:  # the last spin_ns
+            pass
+        late.append(time.monotonic_ns() - deadline)
+    return ProbeResult(period_ns, len(late), _pct(late, 50), _pct(late, 99),
+                       float(max(late)), os.getloadavg()[0])
+
+
+def start_beside(duration_s: float) -> subprocess.Popen[str]:
+    """The probe in a process of its own for ``duration_s`` (its JSON on stdout)."""
+    code = ("from services.runtime.machine_probe import print_json; "
+            f"print_json({float(duration_s)!r}, {BESIDE_PERIOD_NS})")
+    return subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True)
+
+
+def collect(proc: subprocess.Popen[str], timeout_s: float = 10.0) -> ProbeResult | None:
+    """The probe's result, or None if it failed or did not finish in ``timeout_s``."""
+    try:
+        out, _ = proc.communicate(timeout=timeout_s)
+        return ProbeResult(**json.loads(out))
+    except (subprocess.TimeoutExpired, ValueError, TypeError):
+        proc.kill()
+        proc.wait(timeout=5.0)
+        return None
+
+
+def machine_line(r: ProbeResult | dict[str, float]) -> str:
+    """One line: what the machine allowed (for a run's warnings)."""
+    d = asdict(r) if isinstance(r, ProbeResult) else r
+    return (f"machine: a bare sleep-then-spin loop (every {d['period_ns'] / 1e6:g} ms, "
+            f"{int(d['n'])} deadlines) was late by {d['p99_ns'] / 1e6:.3f} ms at p99, "
+            f"max {d['max_ns'] / 1e6:.1f} ms (load avg {d['load_avg_1min']:.2f})")
+
+
+def print_json(duration_s: float, period_ns: int) -> None:
+    """The probe process's body: run the loop, print its result as one JSON line."""
+    print(json.dumps(asdict(bare_loop(duration_s, period_ns))), flush=True)
