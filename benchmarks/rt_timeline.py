@@ -19,16 +19,17 @@ from pathlib import Path
 from protocol import Event, ServiceStats
 from services.recorder.mcap_writer import read_recording
 from services.recorder.timing_plot import timing_series
+from services.runtime.looptrace import NOT_PHASES
 
 __all__ = ["dominant_phase", "format_timeline", "main"]
 
-SHOWN = ("stats", "put", "step", "deliveries", "encode", "spin", "wait", "loop")
+SHOWN = ("stats", "put", "step", "deliveries", "encode", "spin", "wait", "loop", "gc")
 
 
 def dominant_phase(ev: Event) -> str:
     """The phase with the most wall time since the late timer's previous one."""
     walls = {k[:-3]: v for k, v in ev.values.items()
-             if k.endswith("_ns") and not k.endswith("_offcpu_ns") and k != "lateness_ns"
+             if k.endswith("_ns") and not k.endswith("_offcpu_ns") and k not in NOT_PHASES
              and not k.startswith("wait")}
     return max(walls, key=lambda k: walls[k]) if walls else "?"
 

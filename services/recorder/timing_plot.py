@@ -63,11 +63,13 @@ def stall_cause(s: TimingSeries) -> dict[str, float | str]:
     the phase with the most wall time, the share of that time off CPU, and over the
     run's windows the share of off-CPU time that was on the OS run queue."""
     wall: dict[str, float] = {}
-    off = 0.0
+    off = gc_total = 0.0
     for ev in s.stalls:
         for k, v in ev.values.items():
             if k.endswith("_offcpu_ns"):
                 off += v
+            elif k == "gc_ns":
+                gc_total += v
             elif k.endswith("_ns") and k not in ("lateness_ns", "wait_ns"):
                 wall[k[:-3]] = wall.get(k[:-3], 0.0) + v
     total = sum(wall.values())
@@ -75,7 +77,8 @@ def stall_cause(s: TimingSeries) -> dict[str, float | str]:
                                    "stall_events": float(len(s.stalls))}
     if total > 0:
         top = max(wall, key=lambda k: wall[k])
-        out.update(phase=top, phase_share=wall[top] / total, offcpu_share=off / total)
+        out.update(phase=top, phase_share=wall[top] / total, offcpu_share=off / total,
+                   gc_share=gc_total / total)
     win_off = sum(v for ph in s.phases_ms for k, v in ph.items()
                   if k.endswith("_offcpu") and not k.startswith("wait"))
     win_rq = sum(ph.get("runqueue", 0.0) for ph in s.phases_ms)

@@ -16,12 +16,14 @@ docs/BENCHMARKS.md, issue 27).
 
 from __future__ import annotations
 
+import gc
 import time
 from collections.abc import Iterable
 
 import numpy as np
 
 __all__ = [
+    "NOT_PHASES",
     "PHASES",
     "STALL_EVENTS_PER_S",
     "STALL_NS",
@@ -40,6 +42,9 @@ __all__ = [
 PHASES: tuple[str, ...] = ("wait", "spin", "deliveries", "step", "encode", "put", "stats",
                            "loop")
 WAIT, SPIN, DELIVERIES, STEP, ENCODE, PUT, STATS, LOOP = range(len(PHASES))
+
+#: Stall-event values ending in ``_ns`` that are not a phase's wall time.
+NOT_PHASES = frozenset({"lateness_ns", "gc_ns"})
 
 #: A timer this late is a stall: it gets an event naming where the time went (ns).
 STALL_NS = 2_000_000
@@ -61,7 +66,8 @@ def read_runqueue_ns() -> int | None:
 class LoopTrace:
     """Wall and CPU time per phase of one loop thread (cumulative, ns)."""
 
-    __slots__ = ("_c", "_t", "callback_ns", "callbacks", "cpu", "phase", "wall")
+    __slots__ = ("_c", "_gc_t", "_t", "callback_ns", "callbacks", "cpu", "gc_full", "gc_ns",
+                 "phase", "wall")
 
     def __init__(self) -> None:
         self.wall = [0] * len(PHASES)
@@ -73,12 +79,32 @@ class LoopTrace:
         #: run on Zenoh's threads, holding the GIL the loop needs.
         self.callbacks = 0
         self.callback_ns = 0
+        #: the garbage collector's pauses (any thread of the process: it stops them all)
+        #: and its full (generation 2) collections
+        self.gc_ns = 0
+        self.gc_full = 0
+        self._gc_t = 0
 
     def start(self) -> None:
-        """Begin timing on the calling thread (the loop's), in ``loop``."""
+        """Begin timing on the calling thread (the loop's), in ``loop``; time the GC."""
         self._t = time.monotonic_ns()
         self._c = time.thread_time_ns()
         self.phase = LOOP
+        if self._on_gc not in gc.callbacks:
+            gc.callbacks.append(self._on_gc)
+
+    def stop(self) -> None:
+        """Stop timing the GC (the loop is over)."""
+        if self._on_gc in gc.callbacks:
+            gc.callbacks.remove(self._on_gc)
+
+    def _on_gc(self, phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            self._gc_t = time.monotonic_ns()
+        else:
+            self.gc_ns += time.monotonic_ns() - self._gc_t
+            if info.get("generation") == 2:
+                self.gc_full += 1
 
     def switch(self, phase: int) -> int:
         """Enter ``phase``; returns the phase left (to switch back to)."""
@@ -113,14 +139,16 @@ def phase_breakdown(now: tuple[list[int], list[int]], then: tuple[list[int], lis
 
 def describe(breakdown: dict[str, float], top: int = 3) -> str:
     """The largest phases of a :func:`phase_breakdown`, in words (ms)."""
-    walls = sorted(((v, k[:-3]) for k, v in breakdown.items()
-                    if k.endswith("_ns") and not k.endswith("_offcpu_ns")), reverse=True)
+    walls = sorted(((v, k[:-3]) for k, v in breakdown.items() if k.endswith("_ns")
+                    and not k.endswith("_offcpu_ns") and k not in NOT_PHASES), reverse=True)
     parts = []
     for v, name in walls[:top]:
         off = breakdown.get(f"{name}_offcpu_ns")
         parts.append(f"{name} {v / 1e6:.1f} ms" + (f" ({off / 1e6:.1f} off CPU)"
                                                    if off is not None else ""))
-    return ", ".join(parts)
+    gc_ns = breakdown.get("gc_ns")
+    return ", ".join(parts) + (f"; garbage collection {gc_ns / 1e6:.1f} ms of it" if gc_ns
+                               else "")
 
 
 #: Values below this are their own bucket (ns); above, 3 significant digits.

@@ -92,7 +92,8 @@ class RealtimeHost(ServiceHost):
         self._win_stalls = 0
         self._win_events = 0
         self._win_trace = self._trace_at_fire
-        self._win_cb = (0, 0)
+        self._win_cb = (0, 0, 0, 0)  # trace's callbacks, callback_ns, gc_ns, gc_full then
+        self._gc_at_fire = 0
         self._win_runq = read_runqueue_ns()
         self._win_t = time.monotonic_ns()
 
@@ -164,15 +165,20 @@ class RealtimeHost(ServiceHost):
         v.update(phase_breakdown(snap, self._win_trace, "window."))
         v["window.callbacks"] = float(tr.callbacks - self._win_cb[0])
         v["window.callback_ns"] = float(tr.callback_ns - self._win_cb[1])
+        v["window.gc_ns"] = float(tr.gc_ns - self._win_cb[2])
+        v["window.gc_full"] = float(tr.gc_full - self._win_cb[3])
         rq = read_runqueue_ns()
         if rq is not None and self._win_runq is not None:
             v["window.runqueue_ns"] = float(rq - self._win_runq)
         self._win_late, self._win_stalls, self._win_events = Quantiles(), 0, 0
         self._win_trace, self._win_cb, self._win_runq, self._win_t = \
-            snap, (tr.callbacks, tr.callback_ns), rq, t
+            snap, (tr.callbacks, tr.callback_ns, tr.gc_ns, tr.gc_full), rq, t
 
     def _main(self, watcher: LivelinessWatcher) -> None:
-        self._run_realtime()
+        try:
+            self._run_realtime()
+        finally:
+            self.trace.stop()
         if self.opt.stats:  # the final figures, whatever the interval
             self.publish_stats()
 
@@ -286,6 +292,9 @@ class RealtimeHost(ServiceHost):
         tr = self.trace
         back = tr.switch(STATS)
         since = phase_breakdown(snap, self._trace_at_fire)
+        gc_ns = tr.gc_ns - self._gc_at_fire
+        if gc_ns:  # inside the phases above, not beside them
+            since["gc_ns"] = float(gc_ns)
         ev = Event(seq=self._host_msg_seq("stall"), stamp_ns=scheduled, source=self.name,
                    kind="realtime_stall", severity="warning",
                    detail=f"{self.name}: timer {late / 1e6:.1f} ms late; since its previous "
@@ -304,6 +313,7 @@ class RealtimeHost(ServiceHost):
         if late > STALL_NS:
             self._stall(scheduled, late, snap)
         self._trace_at_fire = snap
+        self._gc_at_fire = self.trace.gc_ns
         g = self._grid_ns
         if g is not None:
             # The grid's phase is the first timer's (the real cores' grids are

@@ -266,7 +266,10 @@ class RealtimeGroup:
             with contextlib.ExitStack() as stack:
                 for m in self.members:
                     stack.enter_context(announce(s, rig, m.name))
-                self._loop()
+                try:
+                    self._loop()
+                finally:
+                    self.trace.stop()
                 if self.opt.stats:  # the final figures, whatever the interval
                     for m in self.members:
                         m.publish_stats()
