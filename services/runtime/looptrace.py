@@ -32,6 +32,7 @@ __all__ = [
     "describe",
     "phase_breakdown",
     "read_runqueue_ns",
+    "warm_up",
 ]
 
 #: What a realtime loop can be doing. ``wait``: asleep on its inbox (between timers);
@@ -51,6 +52,14 @@ STALL_NS = 2_000_000
 #: At most this many stall events per service and stats interval (the rest counted):
 #: a loop far behind must not add a put per late timer to its load.
 STALL_EVENTS_PER_S = 5
+
+
+def warm_up() -> None:
+    """First-call costs paid before the clock runs, not in the loop: numpy's percentile
+    (the links' statistics) imports ``numpy.ma`` on first use, measured 100-300 ms on a
+    loaded 2-core machine, in one go, at a service's first ServiceStats."""
+    np.percentile(np.array([0.0, 1.0]), [50.0, 99.0])
+    Quantiles([1]).percentile(99)
 
 
 def read_runqueue_ns() -> int | None:

@@ -39,6 +39,7 @@ from services.runtime.looptrace import (
     describe,
     phase_breakdown,
     read_runqueue_ns,
+    warm_up,
 )
 from services.runtime.zenoh_session import LivelinessWatcher
 
@@ -185,6 +186,7 @@ class RealtimeHost(ServiceHost):
     def _run_realtime(self) -> None:
         core = self.core
         inbox = self.inbox
+        warm_up()
         if self.opt.t0_ns is None and self.opt.wait_start:
             self._wait_start_tick()
         t0 = self.opt.t0_ns if self.opt.t0_ns is not None else time.monotonic_ns()
