@@ -85,6 +85,7 @@ class RealtimeHost(ServiceHost):
         self._grid_ns: int | None = grid if isinstance(grid, int) and grid > 0 else None
         self._grid_phase: int | None = None
         self._overruns = 0
+        warm_up()  # here, before any t0 is set: it takes a while the first time
         #: where the loop's time goes (a group's members share the group's)
         self.trace = LoopTrace()
         self._trace_at_fire = self.trace.snapshot()
@@ -186,7 +187,6 @@ class RealtimeHost(ServiceHost):
     def _run_realtime(self) -> None:
         core = self.core
         inbox = self.inbox
-        warm_up()
         if self.opt.t0_ns is None and self.opt.wait_start:
             self._wait_start_tick()
         t0 = self.opt.t0_ns if self.opt.t0_ns is not None else time.monotonic_ns()

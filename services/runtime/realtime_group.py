@@ -44,7 +44,6 @@ from services.runtime.looptrace import (
     STEP,
     WAIT,
     LoopTrace,
-    warm_up,
 )
 from services.runtime.realtime import RealtimeHost, wait_until_due
 from services.runtime.zenoh_session import announce
@@ -205,7 +204,6 @@ class RealtimeGroup:
     # Long: one wall-clock loop (wait, arrivals, spin, instants), as RealtimeHost's.
     def _loop(self) -> None:
         opt, inbox = self.opt, self.inbox
-        warm_up()
         if opt.t0_ns is None and opt.wait_start:
             self.members[0]._wait_start_tick()  # the shared inbox holds the ticks
         t0 = opt.t0_ns if opt.t0_ns is not None else time.monotonic_ns()
