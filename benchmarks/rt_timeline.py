@@ -40,8 +40,8 @@ def format_timeline(path: Path, every: int = 1) -> str:
     for name, s in sorted(timing_series(rec).items()):
         lines += [f"## {name}: {len(s.t_s)} windows, {len(s.stalls)} stall events", "",
                   "| t s | late p99 | late max | " + " | ".join(SHOWN) + " | off (non-wait) "
-                  "| runq | callbacks ms |",
-                  "|" + "---:|" * (len(SHOWN) + 6)]
+                  "| runq | steal | callbacks ms |",
+                  "|" + "---:|" * (len(SHOWN) + 7)]
         for i in range(0, len(s.t_s), max(1, every)):
             ph = s.phases_ms[i]
             off = sum(v for k, v in ph.items() if k.endswith("_offcpu"))
@@ -49,6 +49,7 @@ def format_timeline(path: Path, every: int = 1) -> str:
                 f"| {s.t_s[i]:.1f} | {s.p99_ms[i]:.2f} | {s.max_ms[i]:.2f} | "
                 + " | ".join(f"{ph.get(k, 0.0):.1f}" for k in SHOWN)
                 + f" | {off:.1f} | {ph.get('runqueue', float('nan')):.1f} | "
+                  f"{ph.get('steal', float('nan')):.1f} | "
                   f"{ph.get('callback', 0.0):.1f} |")
         dom = Counter(dominant_phase(e) for e in s.stalls)
         lines += ["", f"stall events by dominant phase: {dict(dom.most_common())}", ""]

@@ -100,7 +100,9 @@ def test_realtime_warnings_name_the_cause_and_the_machine() -> None:
     (line,) = realtime_timing_warnings(m)
     assert "mostly in put (90 % of it off CPU, on the OS run queue" in line
     m["realtime_timing"]["plant"]["runqueue_share_of_offcpu"] = 0.1
-    assert "blocked on the GIL" in realtime_timing_warnings(m)[0]
+    assert "blocked (the GIL, a held Zenoh put)" in realtime_timing_warnings(m)[0]
+    m["realtime_timing"]["plant"]["steal_share"] = 0.25
+    assert "the hypervisor took 25 % of the CPUs" in realtime_timing_warnings(m)[0]
     assert machine_line(m) == ("machine: a bare sleep-then-spin loop (every 10 ms, 3000 "
                                "deadlines) was late by 4.200 ms at p99, max 9.0 ms (load avg 7.50)")
     assert machine_line({}) is None

@@ -117,9 +117,13 @@ def _cause(c: Mapping[str, Any]) -> str:
     off = float(c.get("offcpu_share", 0.0))
     rq = c.get("runqueue_share_of_offcpu")
     where = f"; before them the loop was mostly in {phase} ({100 * off:.0f} % of it off CPU"
+    steal = c.get("steal_share")
     if isinstance(rq, (int, float)) and off > 0.5:
         where += (", on the OS run queue: the CPUs were busy" if rq > 0.5 else
-                  ", not on the run queue: blocked on the GIL or a held Zenoh put")
+                  ", not on the run queue: blocked (the GIL, a held Zenoh put) or on a CPU "
+                  "the hypervisor took")
+    if isinstance(steal, (int, float)) and steal > 0.02:
+        where += f"; the hypervisor took {100 * steal:.0f} % of the CPUs"
     return where + ")"
 
 

@@ -29,6 +29,7 @@ class TimingSeries:
     timers: list[int] = field(default_factory=list)
     #: per window: timers later than STALL_NS (events are rate-limited, this is not)
     stalls_n: list[int] = field(default_factory=list)
+    span_ms: list[float] = field(default_factory=list)
     p99_ms: list[float] = field(default_factory=list)
     max_ms: list[float] = field(default_factory=list)
     #: per window: the phases' wall time (ms), keyed by phase name
@@ -47,6 +48,7 @@ def timing_series(recording: Iterable[RecordedMessage], t0_ns: int = 0,
             s.t_s.append((m.stamp_ns - t0_ns) / 1e9)
             s.timers.append(int(m.values["window.timers"]))
             s.stalls_n.append(int(m.values.get("window.stalls", 0)))
+            s.span_ms.append(m.values.get("window.span_ns", 0.0) / 1e6)
             s.p99_ms.append(m.values.get("window.lateness_p99_ns", 0.0) / 1e6)
             s.max_ms.append(m.values.get("window.lateness_max_ns", 0.0) / 1e6)
             s.phases_ms.append({k[len("window."):-len("_ns")]: v / 1e6
@@ -84,6 +86,10 @@ def stall_cause(s: TimingSeries) -> dict[str, float | str]:
     win_rq = sum(ph.get("runqueue", 0.0) for ph in s.phases_ms)
     if win_off > 0:
         out["runqueue_share_of_offcpu"] = min(1.0, win_rq / win_off)
+    steal = sum(ph.get("steal", 0.0) for ph in s.phases_ms)
+    span = sum(s.span_ms)
+    if span > 0 and any("steal" in ph for ph in s.phases_ms):
+        out["steal_share"] = steal / span
     return out
 
 

@@ -17,6 +17,7 @@ docs/BENCHMARKS.md, issue 27).
 from __future__ import annotations
 
 import gc
+import os
 import time
 from collections.abc import Iterable
 
@@ -32,6 +33,7 @@ __all__ = [
     "describe",
     "phase_breakdown",
     "read_runqueue_ns",
+    "read_steal_ns",
     "warm_up",
 ]
 
@@ -43,6 +45,8 @@ __all__ = [
 PHASES: tuple[str, ...] = ("wait", "spin", "deliveries", "step", "encode", "put", "stats",
                            "loop")
 WAIT, SPIN, DELIVERIES, STEP, ENCODE, PUT, STATS, LOOP = range(len(PHASES))
+
+_USER_HZ = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 #: Stall-event values ending in ``_ns`` that are not a phase's wall time.
 NOT_PHASES = frozenset({"lateness_ns", "gc_ns"})
@@ -60,6 +64,19 @@ def warm_up() -> None:
     loaded 2-core machine, in one go, at a service's first ServiceStats."""
     np.percentile(np.array([0.0, 1.0]), [50.0, 99.0])
     Quantiles([1]).percentile(99)
+
+
+def read_steal_ns() -> int | None:
+    """Time the hypervisor ran something else on this VM's CPUs (``steal`` in
+    ``/proc/stat``), per CPU, ns; None where not provided. A thread that is neither
+    running nor on a run queue while its wall clock moves was on a stolen CPU."""
+    try:
+        with open("/proc/stat", encoding="ascii") as f:
+            fields = f.readline().split()
+        n = os.cpu_count() or 1
+        return int(fields[8]) * 1_000_000_000 // (_USER_HZ * n)
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def read_runqueue_ns() -> int | None:

@@ -16,12 +16,14 @@ own loops) and prints its figures with the rig's.
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass
 
+from services.runtime.looptrace import read_steal_ns
 from services.runtime.realtime import SPIN_NS
 
 __all__ = ["BESIDE_PERIOD_NS", "ProbeResult", "bare_loop", "collect", "machine_line",
@@ -41,6 +43,8 @@ class ProbeResult:
     p99_ns: float
     max_ns: float
     load_avg_1min: float
+    #: share of the VM's CPU time the hypervisor gave to others meanwhile (NaN: unknown)
+    steal_share: float = float("nan")
 
 
 def _pct(xs: list[int], q: float) -> float:
@@ -54,6 +58,7 @@ def bare_loop(duration_s: float, period_ns: int = 1_000_000,
     if duration_s <= 0 or period_ns <= 0:
         raise ValueError("duration_s and period_ns must be > 0")
     late: list[int] = []
+    steal0 = read_steal_ns()
     t0 = time.monotonic_ns()
     n = max(1, int(duration_s * 1e9 // period_ns))
     for k in range(1, n + 1):  # bounded: n deadlines
@@ -64,8 +69,11 @@ def bare_loop(duration_s: float, period_ns: int = 1_000_000,
         while time.monotonic_ns() < deadline:  # the last spin_ns
             pass
         late.append(time.monotonic_ns() - deadline)
+    span = time.monotonic_ns() - t0
+    steal1 = read_steal_ns()
+    steal = (steal1 - steal0) / span if steal0 is not None and steal1 is not None else math.nan
     return ProbeResult(period_ns, len(late), _pct(late, 50), _pct(late, 99),
-                       float(max(late)), os.getloadavg()[0])
+                       float(max(late)), os.getloadavg()[0], steal)
 
 
 def start_beside(duration_s: float) -> subprocess.Popen[str]:
@@ -92,7 +100,10 @@ def machine_line(r: ProbeResult | dict[str, float]) -> str:
     d = asdict(r) if isinstance(r, ProbeResult) else r
     return (f"machine: a bare sleep-then-spin loop (every {d['period_ns'] / 1e6:g} ms, "
             f"{int(d['n'])} deadlines) was late by {d['p99_ns'] / 1e6:.3f} ms at p99, "
-            f"max {d['max_ns'] / 1e6:.1f} ms (load avg {d['load_avg_1min']:.2f})")
+            f"max {d['max_ns'] / 1e6:.1f} ms (load avg {d['load_avg_1min']:.2f}"
+            + (f", {100 * steal:.0f} % of the CPUs stolen by the hypervisor"
+               if isinstance(steal := d.get("steal_share"), float) and math.isfinite(steal)
+               else "") + ")")
 
 
 def print_json(duration_s: float, period_ns: int) -> None:

@@ -39,6 +39,7 @@ from services.runtime.looptrace import (
     describe,
     phase_breakdown,
     read_runqueue_ns,
+    read_steal_ns,
     warm_up,
 )
 from services.runtime.zenoh_session import LivelinessWatcher
@@ -97,6 +98,7 @@ class RealtimeHost(ServiceHost):
         self._win_cb = (0, 0, 0, 0)  # trace's callbacks, callback_ns, gc_ns, gc_full then
         self._gc_at_fire = 0
         self._win_runq = read_runqueue_ns()
+        self._win_steal = read_steal_ns()
         self._win_t = time.monotonic_ns()
 
     def publish(self, outs: list[Outbound]) -> None:
@@ -172,6 +174,10 @@ class RealtimeHost(ServiceHost):
         rq = read_runqueue_ns()
         if rq is not None and self._win_runq is not None:
             v["window.runqueue_ns"] = float(rq - self._win_runq)
+        steal = read_steal_ns()
+        if steal is not None and self._win_steal is not None:
+            v["window.steal_ns"] = float(steal - self._win_steal)
+        self._win_steal = steal
         self._win_late, self._win_stalls, self._win_events = Quantiles(), 0, 0
         self._win_trace, self._win_cb, self._win_runq, self._win_t = \
             snap, (tr.callbacks, tr.callback_ns, tr.gc_ns, tr.gc_full), rq, t
