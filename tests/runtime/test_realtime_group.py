@@ -49,12 +49,13 @@ def test_a_group_of_every_core_publishes_what_inprocess_does() -> None:
     run_inprocess(build_cores(s, runtime="realtime"), s.duration_ns,
                   lambda k, _m, b: ref[k].append(b), rig=s.rig)
     session = _RecordingSession()
-    cores = build_cores(s, runtime="realtime")  # before t0: loading a plant takes a while
-    # Time 0 a little ahead, as the launcher's start tick sets it: the cores start at 0.
-    t0 = time.monotonic_ns() + 20 * MS
-    group = RealtimeGroup(cores, session,  # type: ignore[arg-type]
+    # Built before t0 is known, as in a service process (loading a plant and the hosts'
+    # warm-up take a while), then time 0 a little ahead, as the launcher's start tick
+    # sets it: the cores start at 0.
+    group = RealtimeGroup(build_cores(s, runtime="realtime"), session,  # type: ignore[arg-type]
                           HostOptions(rig=s.rig, runtime="realtime", until_ns=s.duration_ns,
-                                      stats=False, t0_ns=t0))
+                                      stats=False))
+    group.opt.t0_ns = time.monotonic_ns() + 20 * MS
     group._loop()
     got = {k: v for k, v in session.puts.items() if v}
     assert set(got) == set(ref)
