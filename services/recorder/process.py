@@ -12,6 +12,7 @@ from __future__ import annotations
 import sys
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -37,6 +38,12 @@ class _RecorderState:
     t0_ns: int | None = None
     stop: threading.Event = field(default_factory=threading.Event)
     invalid: dict[str, int] = field(default_factory=dict)
+    #: (key, payload, CLOCK_MONOTONIC arrival ns) taken by Zenoh's callback, written by
+    #: the recorder's main thread: a chunk's compression and write (measured up to
+    #: 17 ms at p99.9, 54 ms max, on a loaded 2-core machine) must not hold Zenoh's
+    #: callback thread, or every sample behind it is stamped that much late.
+    queue: deque[tuple[str, bytes, int]] = field(default_factory=deque)
+    arrived: threading.Event = field(default_factory=threading.Event)
 
 
 def run_recorder(s: Scenario, runtime: str, out: Path, zenoh_options: ZenohOptions, *,
@@ -59,8 +66,11 @@ def run_recorder(s: Scenario, runtime: str, out: Path, zenoh_options: ZenohOptio
     lockstep = runtime == "lockstep"
 
     def on_sample(sample: zenoh.Sample) -> None:
-        k = str(sample.key_expr)
-        payload = sample.payload.to_bytes()
+        arrival = time.monotonic_ns()  # first: the arrival on the rig's time base
+        st.queue.append((str(sample.key_expr), sample.payload.to_bytes(), arrival))
+        st.arrived.set()
+
+    def write(k: str, payload: bytes, arrival: int) -> None:
         try:
             msg = decode_any(payload)
         except DecodeError:
@@ -72,12 +82,17 @@ def run_recorder(s: Scenario, runtime: str, out: Path, zenoh_options: ZenohOptio
             sink(k, msg, payload)
         else:
             # The start tick itself arrives before t0: nothing is logged before time 0.
-            sink.record(k, payload, max(0, time.monotonic_ns() - st.t0_ns))
+            sink.record(k, payload, max(0, arrival - st.t0_ns))
         # Only the launcher's stop ends the recording: the lockstep master's stop
         # tick comes before the last messages have necessarily arrived.
         if (k == tick_key and isinstance(msg, ClockTick) and msg.stop
                 and msg.source == LAUNCHER_NAME):
             st.stop.set()
+
+    def drain() -> None:
+        """Write what has arrived, in arrival order (bounded: what is queued now)."""
+        for _ in range(len(st.queue)):
+            write(*st.queue.popleft())
 
     watcher: LivelinessWatcher | None = None
 
@@ -102,7 +117,10 @@ def run_recorder(s: Scenario, runtime: str, out: Path, zenoh_options: ZenohOptio
                     announce(session, s.rig, "recorder"):
                 # Bounded: a lost launcher leaves at most the run's length plus a margin.
                 limit = time.monotonic() + max(60.0, 20.0 * s.duration_s) + 120.0
-                while not st.stop.wait(0.1):
+                while not st.stop.is_set():
+                    st.arrived.wait(0.1)
+                    st.arrived.clear()
+                    drain()
                     sink.tick(time.monotonic_ns())
                     if time.monotonic() > limit:
                         print("recorder: run limit reached, closing", file=sys.stderr)
@@ -110,6 +128,7 @@ def run_recorder(s: Scenario, runtime: str, out: Path, zenoh_options: ZenohOptio
         finally:
             sub.undeclare()
             qbl.undeclare()
+            drain()  # what arrived before the stop
             # Payloads this recorder could not decode were only in the live query
             # reply; keep them in the file's run_end metadata so a run's robustness
             # figures survive it.
