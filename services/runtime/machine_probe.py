@@ -45,6 +45,9 @@ class ProbeResult:
     load_avg_1min: float
     #: share of the VM's CPU time the hypervisor gave to others meanwhile (NaN: unknown)
     steal_share: float = float("nan")
+    #: deadlines skipped because the loop woke after them (each counts once in ``n``'s
+    #: lateness, at the wake-up that missed it)
+    missed: int = 0
 
 
 def _pct(xs: list[int], q: float) -> float:
@@ -54,26 +57,32 @@ def _pct(xs: list[int], q: float) -> float:
 
 def bare_loop(duration_s: float, period_ns: int = 1_000_000,
               spin_ns: int = SPIN_NS) -> ProbeResult:
-    """Run the bare loop for ``duration_s`` on deadlines ``k * period_ns``."""
+    """Run the bare loop for ``duration_s`` on deadlines ``k * period_ns`` (one it is too
+    late for is skipped, so it ends on time however loaded the machine)."""
     if duration_s <= 0 or period_ns <= 0:
         raise ValueError("duration_s and period_ns must be > 0")
     late: list[int] = []
     steal0 = read_steal_ns()
     t0 = time.monotonic_ns()
-    n = max(1, int(duration_s * 1e9 // period_ns))
-    for k in range(1, n + 1):  # bounded: n deadlines
+    end = t0 + round(duration_s * 1e9)
+    k = 1
+    while t0 + k * period_ns <= end:  # bounded by `end`: missed deadlines are skipped
         deadline = t0 + k * period_ns
         left = deadline - spin_ns - time.monotonic_ns()
         if left > 0:
             time.sleep(left / 1e9)
         while time.monotonic_ns() < deadline:  # the last spin_ns
             pass
-        late.append(time.monotonic_ns() - deadline)
+        now = time.monotonic_ns()
+        late.append(now - deadline)
+        # The next deadline still ahead (a loop that overran skips the ones it missed).
+        k = max(k + 1, (now - t0) // period_ns + 1)
     span = time.monotonic_ns() - t0
     steal1 = read_steal_ns()
     steal = (steal1 - steal0) / span if steal0 is not None and steal1 is not None else math.nan
+    total = (end - t0) // period_ns
     return ProbeResult(period_ns, len(late), _pct(late, 50), _pct(late, 99),
-                       float(max(late)), os.getloadavg()[0], steal)
+                       float(max(late)), os.getloadavg()[0], steal, int(total - len(late)))
 
 
 def start_beside(duration_s: float) -> subprocess.Popen[str]:
@@ -98,12 +107,13 @@ def collect(proc: subprocess.Popen[str], timeout_s: float = 10.0) -> ProbeResult
 def machine_line(r: ProbeResult | dict[str, float]) -> str:
     """One line: what the machine allowed (for a run's warnings)."""
     d = asdict(r) if isinstance(r, ProbeResult) else r
+    missed = f", {int(d['missed'])} missed" if d.get("missed") else ""
+    steal = d.get("steal_share")
+    stolen = (f", {100 * steal:.0f} % of the CPUs stolen by the hypervisor"
+              if isinstance(steal, float) and math.isfinite(steal) else "")
     return (f"machine: a bare sleep-then-spin loop (every {d['period_ns'] / 1e6:g} ms, "
-            f"{int(d['n'])} deadlines) was late by {d['p99_ns'] / 1e6:.3f} ms at p99, "
-            f"max {d['max_ns'] / 1e6:.1f} ms (load avg {d['load_avg_1min']:.2f}"
-            + (f", {100 * steal:.0f} % of the CPUs stolen by the hypervisor"
-               if isinstance(steal := d.get("steal_share"), float) and math.isfinite(steal)
-               else "") + ")")
+            f"{int(d['n'])} deadlines{missed}) was late by {d['p99_ns'] / 1e6:.3f} ms at p99, "
+            f"max {d['max_ns'] / 1e6:.1f} ms (load avg {d['load_avg_1min']:.2f}{stolen})")
 
 
 def print_json(duration_s: float, period_ns: int) -> None:

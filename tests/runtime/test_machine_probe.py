@@ -15,13 +15,14 @@ from services.runtime.machine_probe import (
 
 def test_bare_loop_counts_every_deadline() -> None:
     r = bare_loop(0.05, 1_000_000)
-    assert r.n == 50 and r.period_ns == 1_000_000
+    # every deadline is met late or skipped (a loaded machine skips some), none twice
+    assert r.n + r.missed == 50 and r.n >= 1 and r.period_ns == 1_000_000
     assert 0 <= r.p50_ns <= r.p99_ns <= r.max_ns
-    assert "50 deadlines" in machine_line(r)
+    assert f"{r.n} deadlines" in machine_line(r)
     with pytest.raises(ValueError):
         bare_loop(0.0)
 
 
 def test_the_probe_beside_a_run_is_a_process_that_reports() -> None:
     r = collect(start_beside(0.2), timeout_s=30.0)
-    assert r is not None and r.period_ns == BESIDE_PERIOD_NS and r.n == 20
+    assert r is not None and r.period_ns == BESIDE_PERIOD_NS and r.n + r.missed == 20
