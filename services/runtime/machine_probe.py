@@ -56,15 +56,17 @@ def _pct(xs: list[int], q: float) -> float:
 
 
 def bare_loop(duration_s: float, period_ns: int = 1_000_000,
-              spin_ns: int = SPIN_NS) -> ProbeResult:
+              spin_ns: int = SPIN_NS, end_ns: int | None = None) -> ProbeResult:
     """Run the bare loop for ``duration_s`` on deadlines ``k * period_ns`` (one it is too
-    late for is skipped, so it ends on time however loaded the machine)."""
+    late for is skipped, so it ends on time however loaded the machine); ``end_ns``: stop
+    at this CLOCK_MONOTONIC instant instead (a probe beside a run ends with the run,
+    however long its interpreter took to start)."""
     if duration_s <= 0 or period_ns <= 0:
         raise ValueError("duration_s and period_ns must be > 0")
     late: list[int] = []
     steal0 = read_steal_ns()
     t0 = time.monotonic_ns()
-    end = t0 + round(duration_s * 1e9)
+    end = end_ns if end_ns is not None else t0 + round(duration_s * 1e9)
     k = 1
     while t0 + k * period_ns <= end:  # bounded by `end`: missed deadlines are skipped
         deadline = t0 + k * period_ns
@@ -80,15 +82,17 @@ def bare_loop(duration_s: float, period_ns: int = 1_000_000,
     span = time.monotonic_ns() - t0
     steal1 = read_steal_ns()
     steal = (steal1 - steal0) / span if steal0 is not None and steal1 is not None else math.nan
-    total = (end - t0) // period_ns
+    total = max(0, (end - t0) // period_ns)
     return ProbeResult(period_ns, len(late), _pct(late, 50), _pct(late, 99),
-                       float(max(late)), os.getloadavg()[0], steal, int(total - len(late)))
+                       float(max(late, default=0)), os.getloadavg()[0], steal,
+                       int(total - len(late)))
 
 
 def start_beside(duration_s: float) -> subprocess.Popen[str]:
     """The probe in a process of its own for ``duration_s`` (its JSON on stdout)."""
+    end = time.monotonic_ns() + round(duration_s * 1e9)
     code = ("from services.runtime.machine_probe import print_json; "
-            f"print_json({float(duration_s)!r}, {BESIDE_PERIOD_NS})")
+            f"print_json({float(duration_s)!r}, {BESIDE_PERIOD_NS}, {end})")
     return subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
                             stderr=subprocess.DEVNULL, text=True)
 
@@ -116,6 +120,6 @@ def machine_line(r: ProbeResult | dict[str, float]) -> str:
             f"max {d['max_ns'] / 1e6:.1f} ms (load avg {d['load_avg_1min']:.2f}{stolen})")
 
 
-def print_json(duration_s: float, period_ns: int) -> None:
+def print_json(duration_s: float, period_ns: int, end_ns: int | None = None) -> None:
     """The probe process's body: run the loop, print its result as one JSON line."""
-    print(json.dumps(asdict(bare_loop(duration_s, period_ns))), flush=True)
+    print(json.dumps(asdict(bare_loop(duration_s, period_ns, end_ns=end_ns))), flush=True)
