@@ -119,6 +119,8 @@ class ServiceHost(ABC):
 
     #: Lockstep puts data express (a round waits on each message); realtime batches it.
     express_data = False
+    #: Lockstep waits for every message (BLOCK); realtime overrides it (DROP).
+    congestion_control = zenoh.CongestionControl.BLOCK
 
     def __init__(self, core: ServiceCore, session: zenoh.Session, options: HostOptions) -> None:
         if core.name not in SERVICE_ORDER:
@@ -152,7 +154,7 @@ class ServiceHost(ABC):
             # the batch leaves. Clock messages always go express: a round waits on them.
             express = self.express_data or topic in self.express_topics
             p = self.session.declare_publisher(
-                k, congestion_control=zenoh.CongestionControl.BLOCK, express=express)
+                k, congestion_control=self.congestion_control, express=express)
             self._pubs[(topic, suffix)] = p
         return p
 

@@ -69,6 +69,13 @@ def wait_until_due(inbox: Inbox, arrived: Callable[[], bool], wakeup_ns: int | N
 class RealtimeHost(ServiceHost):
     """One core on wall-clock deadlines; stops at ``until_ns``, a stop tick or a signal."""
 
+    #: A consumer that stops reading must not stop the clock. With BLOCK, a put toward a
+    #: starved swapped controller waited 5.0 s (Zenoh's block timeout; measured in a
+    #: realtime run, docs/BENCHMARKS.md issue 27); with DROP, Zenoh drops what that
+    #: consumer's full queue cannot take (after at most ~1 ms), a loss its sequence
+    #: numbers show, as a lossy link's would.
+    congestion_control = zenoh.CongestionControl.DROP
+
     def __init__(self, core: ServiceCore, session: zenoh.Session, options: HostOptions) -> None:
         if options.runtime != "realtime":
             raise ValueError("a RealtimeHost runs in realtime only")
