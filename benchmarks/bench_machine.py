@@ -26,11 +26,13 @@ def run(duration_s: float = 10.0, periods_ms: Sequence[float] = (1.0, 10.0)) -> 
 
 def format_tables(results: Sequence[ProbeResult]) -> str:
     lines = ["### A bare sleep-then-spin loop (ms): lateness against its deadlines", "",
-             "| period | deadlines | late p50 | late p99 | late max | load avg (1 min) |",
-             "|---:|---:|---:|---:|---:|---:|"]
+             "| period | deadlines | missed | late p50 | late p99 | late max | load avg (1 min) "
+             "| CPU stolen by the hypervisor |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in results:
-        lines.append(f"| {r.period_ns / 1e6:g} | {r.n} | {r.p50_ns / 1e6:.3f} | "
-                     f"{r.p99_ns / 1e6:.3f} | {r.max_ns / 1e6:.3f} | {r.load_avg_1min:.2f} |")
+        lines.append(f"| {r.period_ns / 1e6:g} | {r.n} | {r.missed} | {r.p50_ns / 1e6:.3f} | "
+                     f"{r.p99_ns / 1e6:.3f} | {r.max_ns / 1e6:.3f} | {r.load_avg_1min:.2f} | "
+                     f"{100 * r.steal_share:.1f} % |")
     return "\n".join(lines)
 
 

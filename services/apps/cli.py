@@ -183,7 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--what",
         action="append",
         default=[],
-        choices=["plant", "speed", "transport", "realtime", "scale", "targets"],
+        choices=["plant", "speed", "transport", "realtime", "scale", "machine", "targets"],
     )
     p.add_argument("--out", default="out/bench")
 
