@@ -13,6 +13,7 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,24 +47,9 @@ class _RecorderState:
     arrived: threading.Event = field(default_factory=threading.Event)
 
 
-def run_recorder(s: Scenario, runtime: str, out: Path, zenoh_options: ZenohOptions, *,
-                 write_outputs: bool = False) -> int:
-    """Record every message of the rig of ``s`` into ``out/recording.mcap``.
-
-    Lockstep: log time = the message's stamp (simulated time), so a lockstep
-    recording is identical to an in-process one. Realtime: log time = arrival on
-    the rig's time base (from the start tick), so link latency is visible.
-    ``write_outputs``: also write metrics.json and force.png at the end (compose,
-    where no launcher does it).
-    """
-    out.mkdir(parents=True, exist_ok=True)
-    if runtime == "realtime":
-        print(apply_policy(policy_for("recorder")), file=sys.stderr, flush=True)
-    sink = RecorderSink.open(out / "recording.mcap", rig=s.rig,
-                             metadata=run_metadata(s, runtime, 0))
-    st = _RecorderState()
-    tick_key = rig_key(s.rig, Topic.CLOCK_TICK.value)
-    lockstep = runtime == "lockstep"
+def _arrivals(st: _RecorderState, sink: RecorderSink, tick_key: str, lockstep: bool,
+              ) -> tuple[Callable[[zenoh.Sample], None], Callable[[], None]]:
+    """Zenoh's callback (stamp and queue) and the main thread's ``drain`` (write)."""
 
     def on_sample(sample: zenoh.Sample) -> None:
         arrival = time.monotonic_ns()  # first: the arrival on the rig's time base
@@ -94,6 +80,29 @@ def run_recorder(s: Scenario, runtime: str, out: Path, zenoh_options: ZenohOptio
         for _ in range(len(st.queue)):
             write(*st.queue.popleft())
 
+    return on_sample, drain
+
+
+def run_recorder(s: Scenario, runtime: str, out: Path, zenoh_options: ZenohOptions, *,
+                 write_outputs: bool = False) -> int:
+    """Record every message of the rig of ``s`` into ``out/recording.mcap``.
+
+    Lockstep: log time = the message's stamp (simulated time), so a lockstep
+    recording is identical to an in-process one. Realtime: log time = arrival on
+    the rig's time base (from the start tick), so link latency is visible.
+    ``write_outputs``: also write metrics.json and force.png at the end (compose,
+    where no launcher does it).
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    if runtime == "realtime":
+        print(apply_policy(policy_for("recorder")), file=sys.stderr, flush=True)
+    sink = RecorderSink.open(out / "recording.mcap", rig=s.rig,
+                             metadata=run_metadata(s, runtime, 0))
+    st = _RecorderState()
+    tick_key = rig_key(s.rig, Topic.CLOCK_TICK.value)
+    lockstep = runtime == "lockstep"
+
+    on_sample, drain = _arrivals(st, sink, tick_key, lockstep)
     watcher: LivelinessWatcher | None = None
 
     def on_query(query: zenoh.Query) -> None:
