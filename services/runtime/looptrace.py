@@ -17,11 +17,12 @@ docs/BENCHMARKS.md, issue 27).
 from __future__ import annotations
 
 import gc
-import os
 import time
 from collections.abc import Iterable
 
 import numpy as np
+
+from services.runtime.machine_probe import read_steal_ns
 
 __all__ = [
     "NOT_PHASES",
@@ -46,8 +47,6 @@ PHASES: tuple[str, ...] = ("wait", "spin", "deliveries", "step", "encode", "put"
                            "loop")
 WAIT, SPIN, DELIVERIES, STEP, ENCODE, PUT, STATS, LOOP = range(len(PHASES))
 
-_USER_HZ = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
-
 #: Stall-event values ending in ``_ns`` that are not a phase's wall time.
 NOT_PHASES = frozenset({"lateness_ns", "gc_ns"})
 
@@ -64,19 +63,6 @@ def warm_up() -> None:
     loaded 2-core machine, in one go, at a service's first ServiceStats."""
     np.percentile(np.array([0.0, 1.0]), [50.0, 99.0])
     Quantiles([1]).percentile(99)
-
-
-def read_steal_ns() -> int | None:
-    """Time the hypervisor ran something else on this VM's CPUs (``steal`` in
-    ``/proc/stat``), per CPU, ns; None where not provided. A thread that is neither
-    running nor on a run queue while its wall clock moves was on a stolen CPU."""
-    try:
-        with open("/proc/stat", encoding="ascii") as f:
-            fields = f.readline().split()
-        n = os.cpu_count() or 1
-        return int(fields[8]) * 1_000_000_000 // (_USER_HZ * n)
-    except (OSError, ValueError, IndexError):
-        return None
 
 
 def read_runqueue_ns() -> int | None:

@@ -23,14 +23,31 @@ import sys
 import time
 from dataclasses import asdict, dataclass
 
-from services.runtime.looptrace import read_steal_ns
-from services.runtime.realtime import SPIN_NS
-
-__all__ = ["BESIDE_PERIOD_NS", "ProbeResult", "bare_loop", "collect", "machine_line",
-           "print_json", "start_beside"]
+__all__ = ["BESIDE_PERIOD_NS", "SPIN_NS", "ProbeResult", "bare_loop", "collect", "machine_line",
+           "print_json", "read_steal_ns", "start_beside"]
 
 #: The period of the probe that runs beside a realtime rig (10 ms: ~2 % of a core).
 BESIDE_PERIOD_NS = 10_000_000
+#: The hosts' spin before a deadline (``services.runtime.realtime.SPIN_NS``, equal by
+#: test). Standard library only in this module: the probe beside a run loads this file
+#: alone, not the runtime package (1.2 s of imports on a loaded machine, at the run's
+#: start).
+SPIN_NS = 200_000
+
+_USER_HZ = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+def read_steal_ns() -> int | None:
+    """Time the hypervisor ran something else on this VM's CPUs (``steal`` in
+    ``/proc/stat``), per CPU, ns; None where not provided. A thread that is neither
+    running nor on a run queue while its wall clock moves was on a stolen CPU."""
+    try:
+        with open("/proc/stat", encoding="ascii") as f:
+            fields = f.readline().split()
+        n = os.cpu_count() or 1
+        return int(fields[8]) * 1_000_000_000 // (_USER_HZ * n)
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 @dataclass(frozen=True)
@@ -91,8 +108,11 @@ def bare_loop(duration_s: float, period_ns: int = 1_000_000,
 def start_beside(duration_s: float) -> subprocess.Popen[str]:
     """The probe in a process of its own for ``duration_s`` (its JSON on stdout)."""
     end = time.monotonic_ns() + round(duration_s * 1e9)
-    code = ("from services.runtime.machine_probe import print_json; "
-            f"print_json({float(duration_s)!r}, {BESIDE_PERIOD_NS}, {end})")
+    code = ("import importlib.util as u; "
+            f"s = u.spec_from_file_location('machine_probe', {__file__!r}); "
+            "m = u.module_from_spec(s); import sys; sys.modules[s.name] = m; "
+            "s.loader.exec_module(m); "
+            f"m.print_json({float(duration_s)!r}, {BESIDE_PERIOD_NS}, {end})")
     return subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
                             stderr=subprocess.DEVNULL, text=True)
 

@@ -27,3 +27,9 @@ def test_the_probe_beside_a_run_is_a_process_that_reports() -> None:
     r = collect(start_beside(3.0), timeout_s=30.0)
     # it ends at the instant given, however long its interpreter took to start
     assert r is not None and r.period_ns == BESIDE_PERIOD_NS and r.n + r.missed <= 300
+
+
+def test_the_probe_spins_as_the_hosts_do() -> None:
+    from services.runtime import machine_probe, realtime
+
+    assert machine_probe.SPIN_NS == realtime.SPIN_NS
