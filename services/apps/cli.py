@@ -45,6 +45,13 @@ def _add_cluster_args(p: argparse.ArgumentParser) -> None:
                    "from the worker")
 
 
+def _add_ros2_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--ros2-controller", metavar="CMD", default=None,
+                   help="a ROS 2 controller: run CMD beside the ROS 2 bridge, which is the "
+                   "rig's controller (wrench, joint states, pose, clock out; TwistStamped "
+                   "in; docs/ros2.md); needs the ros2 extra")
+
+
 def build_parser() -> argparse.ArgumentParser:
     # Long: one declaration per subcommand, in --help order; read top to bottom.
     from services.apps.zenoh_flags import add_zenoh_args
@@ -72,6 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="CMD",
         help="replace the built-in controller with this command (speaks PROTOCOL.md)",
     )
+    _add_ros2_arg(p)
     p.add_argument("--out", metavar="DIR", help="output directory (default out/<scenario>)")
     p.add_argument("--rig", default=None, help="rig name (key prefix forcehil/<rig>/)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
@@ -151,6 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", metavar="CMD",
                    help="the controller to test: a command speaking PROTOCOL.md (run in "
                    "lockstep); default: the scenario's built-in law")
+    _add_ros2_arg(p)
     p.add_argument("--scenario", default="default",
                    help="scenario file, or a name in configs/scenarios/ (default: default)")
     p.add_argument("--out", default="out/suite", metavar="DIR",
@@ -179,7 +188,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="conformance check of a controller process",
         description="Start CMD against an emulated rig and check it follows PROTOCOL.md.",
     )
-    p.add_argument("cmd", metavar="CMD")
+    p.add_argument("cmd", metavar="CMD", nargs="?",
+                   help="the controller (speaks PROTOCOL.md); or give --ros2-controller")
+    _add_ros2_arg(p)
     p.add_argument("--scenario", default="default")
     p.add_argument(
         "--budget-ms",
@@ -200,6 +211,10 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["plant", "speed", "transport", "realtime", "scale", "machine", "targets"],
     )
     p.add_argument("--out", default="out/bench")
+
+    from services.apps.ros2_cmd import add_ros2_bridge_parser
+
+    add_ros2_bridge_parser(sub)
 
     p = sub.add_parser(
         "service",
@@ -283,6 +298,10 @@ def _command(name: str) -> Callable[[argparse.Namespace], int]:
         from services.apps.bench import bench_command
 
         return bench_command
+    if name == "ros2-bridge":
+        from services.apps.ros2_cmd import ros2_bridge_command
+
+        return ros2_bridge_command
     raise AssertionError(name)
 
 

@@ -51,10 +51,19 @@ def run_command(args: argparse.Namespace) -> int:
         print(f"forcehil run: {exc}", file=sys.stderr)
         return 2
     s = _scenario(args, args.scenario, args.rig)
+    ros2 = getattr(args, "ros2_controller", None)
+    if ros2 is not None:
+        from services.ros2 import rclpy_missing
+
+        why = rclpy_missing()
+        if why is not None:
+            print(f"forcehil run: --ros2-controller: {why}", file=sys.stderr)
+            return 2
     try:
         m = run_scenario(s, args.runtime, args.out, controller_cmd=args.controller,
                          quiet=args.quiet, net=network_options(args),
-                         separate=args.separate_processes, shared=args.shared_emulator)
+                         separate=args.separate_processes, shared=args.shared_emulator,
+                         ros2_controller_cmd=ros2)
     except RunFailed as exc:
         print(f"forcehil run: failed: {exc}", file=sys.stderr)
         return 1
