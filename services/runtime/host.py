@@ -123,6 +123,8 @@ class ServiceHost(ABC):
 
     #: Lockstep puts data express (a round waits on each message); realtime batches it.
     express_data = False
+    #: Lockstep waits for every message (BLOCK); realtime overrides it (DROP).
+    congestion_control = zenoh.CongestionControl.BLOCK
 
     def __init__(self, core: ServiceCore, session: zenoh.Session, options: HostOptions) -> None:
         if core.name not in SERVICE_ORDER:
@@ -137,6 +139,9 @@ class ServiceHost(ABC):
         self._pubs: dict[tuple[Topic, str], Any] = {}
         self._host_seq: dict[str, int] = {}
         self._now = 0
+        #: ServiceStats go out at phase + k * STATS_INTERVAL_NS (a realtime group
+        #: staggers its members' phases: no burst of several stats in one loop turn)
+        self.stats_phase_ns = 0
         self._next_stats_ns = STATS_INTERVAL_NS
         #: what the waiting thread waits for (inbox lock held); None: wake always
         self._waiting: Callable[[], bool] | None = None
@@ -156,7 +161,7 @@ class ServiceHost(ABC):
             # the batch leaves. Clock messages always go express: a round waits on them.
             express = self.express_data or topic in self.express_topics
             p = self.session.declare_publisher(
-                k, congestion_control=zenoh.CongestionControl.BLOCK, express=express)
+                k, congestion_control=self.congestion_control, express=express)
             self._pubs[(topic, suffix)] = p
         return p
 
@@ -204,7 +209,9 @@ class ServiceHost(ABC):
     def maybe_stats(self) -> None:
         if self.opt.stats and self._now >= self._next_stats_ns:
             self.publish_stats()
-            self._next_stats_ns = (self._now // STATS_INTERVAL_NS + 1) * STATS_INTERVAL_NS
+            ph = self.stats_phase_ns
+            self._next_stats_ns = ((self._now - ph) // STATS_INTERVAL_NS + 1) * STATS_INTERVAL_NS \
+                + ph
 
     # -- receiving ------------------------------------------------------------------------
     @abstractmethod

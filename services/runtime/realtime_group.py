@@ -34,7 +34,16 @@ import zenoh
 
 from protocol import DecodeError, Message, Topic, key
 from services.core import DEFAULT_MAX_PASSES, Outbound, ServiceCore
-from services.runtime.host import HostOptions, Inbox, Stopped
+from services.runtime.host import STATS_INTERVAL_NS, HostOptions, Inbox, Stopped
+from services.runtime.looptrace import (
+    DELIVERIES,
+    LOOP,
+    SPIN,
+    STATS,
+    STEP,
+    WAIT,
+    LoopTrace,
+)
 from services.runtime.realtime import RealtimeHost, wait_until_due
 from services.runtime.schedule import (
     Delivery,
@@ -62,6 +71,8 @@ class _Member(RealtimeHost):
         super().__init__(core, session, options)
         self.group = group
         self.inbox = group.inbox  # the zenoh callbacks wake the group's one loop
+        self.trace = group.trace  # one thread: one loop's phases for every member
+        self._trace_at_fire = self._win_trace = self.trace.snapshot()
         #: inputs that only processes elsewhere produce: subscribed on Zenoh
         self.subscribe: list[Topic] = []
         #: topic -> the members here that consume it
@@ -100,11 +111,15 @@ class RealtimeGroup:
         self.opt = options
         self.max_passes = max_passes
         self.inbox = Inbox()
+        self.trace = LoopTrace()
         #: (CLOCK_MONOTONIC arrival ns, member, topic, message | decode error), guarded by
         #: the inbox's lock
         self.stream: list[tuple[int, _Member, Topic, Message | DecodeError]] = []
         self.members = [_Member(c, session, options, self) for c in order_cores(cores)]
         self.names = [m.name for m in self.members]
+        for i, m in enumerate(self.members):  # one member's stats per loop turn at most
+            m.stats_phase_ns = i * STATS_INTERVAL_NS // len(self.members)
+            m._next_stats_ns = STATS_INTERVAL_NS + m.stats_phase_ns
         self._wire()
         self._current: _Member | None = None
 
@@ -163,6 +178,8 @@ class RealtimeGroup:
     def _handle_arrivals(self, items: list[tuple[int, _Member, Topic, Message | DecodeError]],
                          t0: int, now: Callable[[], int]) -> None:
         """What came over Zenoh, each at its arrival (later than any instant handled)."""
+        if items:
+            self.trace.switch(DELIVERIES)
         for arrival, m, topic, item in items:
             self._current = m
             m._now = max(arrival - t0, m._now)
@@ -173,6 +190,8 @@ class RealtimeGroup:
                 m.publish(m.core.on_message(topic, item, m._now))
             if any(x.pending for x in self.members):
                 self._instant(m._now, now, timers=False)
+        if items:
+            self.trace.switch(LOOP)
 
     def _fire_due(self, until_ns: int, now: Callable[[], int]) -> None:
         """Every instant with a timer due by ``until_ns``, in order (bounded: a core far
@@ -196,6 +215,8 @@ class RealtimeGroup:
 
         until = opt.until_ns
         start = max(0, now())
+        tr = self.trace
+        tr.start()
         for m in self.members:
             self._current = m
             m._now = start
@@ -210,8 +231,10 @@ class RealtimeGroup:
         while True:
             w = self._next_wakeup()
             with inbox.cond:
+                tr.switch(WAIT)
                 wait_until_due(inbox, lambda: bool(self.stream) or any(
                     m.has_queries() for m in self.members), w, until, now)
+                tr.switch(LOOP)
                 if inbox.stop:
                     return
                 items, self.stream = self.stream, []
@@ -232,13 +255,17 @@ class RealtimeGroup:
                 return
             w = self._next_wakeup()
             if w is not None and not items:
+                tr.switch(SPIN)
                 while now() < w:  # spin the last SPIN_NS for a tight deadline
                     pass
+            tr.switch(STEP)  # the cores' timers and in-memory deliveries (puts apart)
             self._fire_due(now(), now)
             t = now()
+            tr.switch(STATS)
             for m in self.members:
                 m._now = max(m._now, t)
                 m.maybe_stats()
+            tr.switch(LOOP)
 
     def run(self) -> int:
         rig, s = self.opt.rig, self.session
@@ -252,7 +279,10 @@ class RealtimeGroup:
             with contextlib.ExitStack() as stack:
                 for m in self.members:
                     stack.enter_context(announce(s, rig, m.name))
-                self._loop()
+                try:
+                    self._loop()
+                finally:
+                    self.trace.stop()
                 if self.opt.stats:  # the final figures, whatever the interval
                     for m in self.members:
                         m.publish_stats()
