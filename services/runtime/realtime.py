@@ -69,12 +69,12 @@ def wait_until_due(inbox: Inbox, arrived: Callable[[], bool], wakeup_ns: int | N
 class RealtimeHost(ServiceHost):
     """One core on wall-clock deadlines; stops at ``until_ns``, a stop tick or a signal."""
 
-    #: A consumer that stops reading must not stop the clock. With BLOCK, a put toward a
-    #: starved swapped controller waited 5.0 s (Zenoh's block timeout; measured in a
-    #: realtime run, docs/BENCHMARKS.md issue 27); with DROP, Zenoh drops what that
-    #: consumer's full queue cannot take (after at most ~1 ms), a loss its sequence
-    #: numbers show, as a lossy link's would.
-    congestion_control = zenoh.CongestionControl.DROP
+    #: BLOCK, as in lockstep. DROP was tried (issue 27: with BLOCK a put toward a starved
+    #: swapped controller once waited 5.0 s, Zenoh's block timeout), but under a fuzz
+    #: flood it lost the rig's own messages on their way to the recorder
+    #: (tests/robustness/test_fuzz.py counted 26533 of 30000 invalid inputs in the last
+    #: ServiceStats it received), and the recording must hold everything the rig did.
+    congestion_control = zenoh.CongestionControl.BLOCK
 
     def __init__(self, core: ServiceCore, session: zenoh.Session, options: HostOptions) -> None:
         if options.runtime != "realtime":

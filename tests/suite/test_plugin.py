@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+# Imported before pytester takes its sys.modules snapshot: numpy cannot be loaded twice
+# in one process, and the inner sessions below import it (a run of this file alone).
+import numpy  # noqa: F401
 import pytest
 
 pytest_plugins = ["pytester"]
@@ -16,7 +19,9 @@ def test_stiff_with_latency_bounces(forcehil_rig):
     r = forcehil_rig.run(latency_sensor_ms=200)
     assert not r.stable
     assert r.contact_losses >= 2 or r.peak_force_N > 30
-    assert r.metrics["n_samples"] > 100
+    # A decided run stops early (docs/suite.md): it sampled every 50 ms until then.
+    t_s = r.metrics.get("stopped_early_at_s") or 12.0
+    assert r.metrics["n_samples"] >= 0.9 * t_s / 0.05
     assert "links.sensor.delay_ms=200" in r.overrides
 
 @pytest.mark.forcehil(overrides=STIFF, duration_s=12)
