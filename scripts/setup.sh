@@ -11,7 +11,7 @@ PY=${PYTHON:-python3}
 UV_VERSION=0.13.15
 UV=.venv-tools/bin/uv
 if [ ! -x "$UV" ] || [ "$("$UV" --version 2>/dev/null | cut -d' ' -f2)" != "$UV_VERSION" ]; then
-  echo "setup: first run: installing uv $UV_VERSION into .venv-tools/ (pip), then the locked dependencies into .venv/ (about 20 s)" >&2
+  echo "setup: first run: installing uv $UV_VERSION into .venv-tools/ (pip), then the locked dependencies into .venv/ (under a minute)" >&2
   rm -rf .venv-tools
   "$PY" -m pip install --quiet --disable-pip-version-check --no-warn-script-location \
     --root-user-action=ignore --target .venv-tools "uv==$UV_VERSION" 2>&1 | grep -v '^WARNING: Location' >&2 || true
