@@ -156,12 +156,16 @@ def test_a_signal_during_spawn_waits_until_the_child_is_registered(tmp_path: Pat
         os.kill(os.getpid(), signal.SIGINT)  # the interrupt lands right after the fork
 
     subprocess.Popen.__init__ = signalled_popen  # type: ignore[method-assign]
+    # Python's own SIGINT handler, as in the CLI: an earlier test in this process may
+    # have initialised rclpy, which installs its own (and then no KeyboardInterrupt).
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         with pytest.raises(KeyboardInterrupt):
             spawn("sleeper", [sys.executable, "-c", "import time; time.sleep(60)"],
                   tmp_path, env, procs)
     finally:
         subprocess.Popen.__init__ = original  # type: ignore[method-assign]
+        signal.signal(signal.SIGINT, previous)
         stop_all(procs, grace_s=2.0)
     assert [p.name for p in procs] == ["sleeper"]
     assert not group_alive(procs[0].popen.pid)
