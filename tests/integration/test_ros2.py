@@ -20,6 +20,7 @@ from services.launch.run import realtime_timing_warnings
 from services.recorder.mcap_writer import read_recording
 from tests.integration.test_external_lockstep import recording
 from tests.support.ros2.netns import forcehil_in_netns, node_cmd, require_ros2
+from tests.support.tools import require
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -78,13 +79,40 @@ def test_builtin_law_as_a_ros2_node_gives_the_builtin_recording(tmp_path: Path) 
         assert a[topic] == b[topic], topic
 
 
-def _timing_kept(m: dict) -> None:
-    """Skip the force checks of a realtime run whose timers ran late (the rig says so:
-    a machine with more busy processes than cores keeps no realtime timing)."""
+#: The emulated hardware's cores, whose timers are the rig's clock.
+RIG_CORES = ("plant", "ft_sensor", "robot_server")
+
+
+def _rig_lateness_p99_ns(m: dict) -> float:
+    """The worst p99 timer lateness of the rig's cores (0 when none reported)."""
+    sp = m.get("service_period") or {}
+    return max((float(sp.get(n, {}).get("lateness_p99_ns") or 0.0) for n in RIG_CORES),
+               default=0.0)
+
+
+def _realtime_checks(m: dict, checks: list[tuple[bool, str]]) -> None:
+    """Assert a realtime run's controller checks (the force band and what it rests on).
+
+    They are judged whatever the timing, and a failure says how late the rig's timers
+    were (``realtime_timing_warnings``): a timer a few ms late does not void a force band
+    held by a 50 ms sensor. Only a run whose rig fell behind by more than one sensor
+    period at p99 (the sensor no longer delivered each sample within its period: not a
+    realtime run at all) is not taken as the controller's failure: skipped, with the
+    reason, and under ``CI=true`` failed, so CI never loses the check. A run that passes
+    passes, however late; a slow machine cannot turn a broken controller's run into a
+    skip unless the rig itself was a sensor period behind.
+    """
+    failed = [what for ok, what in checks if not ok]
+    if not failed:
+        return
+    period_ns = load_scenario("default").robot.sensor.period_ms * 1e6
     late = realtime_timing_warnings(m)
-    if late:
-        pytest.skip("realtime timing was not kept on this machine, so the force band "
-                    f"says nothing about the controller: {late[0]}")
+    why = "; ".join(failed) + ". Rig timing: " + ("; ".join(late) or "kept (p99 <= 1 ms)")
+    if _rig_lateness_p99_ns(m) > period_ns:
+        require(f"realtime not kept: the rig's timers were more than one sensor period "
+                f"({period_ns / 1e6:g} ms) late at p99, so the checks say nothing about the "
+                f"controller: {why}")
+    pytest.fail(why)
 
 
 def test_pi_node_holds_force_in_realtime(tmp_path: Path) -> None:
@@ -99,10 +127,13 @@ def test_pi_node_holds_force_in_realtime(tmp_path: Path) -> None:
     m = _metrics(tmp_path / "rt")
     rs = m["services"]["robot_server"]["values"]
     assert rs["link.command.delivered"] > 0, rs  # the node's twists reached the robot
-    _timing_kept(m)
-    assert rs["link.command.delivered"] >= 0.9 * m["n_samples"], rs
-    assert rs["rejected.robot/command"] == 0, rs
-    assert abs(m["mean_force_N"] - m["F_d_N"]) <= 0.2, m
+    mean, f_d, n = m["mean_force_N"], m["F_d_N"], m["n_samples"]
+    _realtime_checks(m, [
+        (rs["link.command.delivered"] >= 0.9 * n,
+         f"{rs['link.command.delivered']:.0f} twists delivered for {n} samples"),
+        (rs.get("rejected.robot/command", 0) == 0,
+         f"{rs.get('rejected.robot/command', 0):.0f} twists rejected"),
+        (abs(mean - f_d) <= 0.2, f"mean force {mean:.3f} N, F_d {f_d:g} +- 0.2 N")])
 
 
 def test_hostile_twists_are_rejected_counted_and_the_rig_keeps_regulating(
@@ -118,9 +149,10 @@ def test_hostile_twists_are_rejected_counted_and_the_rig_keeps_regulating(
     frame = [e for e in _events(out) if e.source == "forcehil_bridge"]
     assert frame and "'tool0'" in frame[0].detail and frame[0].values["count"] >= 1
     assert not [e for e in _events(out) if e.kind == "protective_stop"]
-    _timing_kept(m)
-    assert abs(m["mean_force_N"] - m["F_d_N"]) <= 0.5, m  # one answer in four is lost
-    assert m["max_force_N"] < 2 * m["F_d_N"], m
+    mean, mx, f_d = m["mean_force_N"], m["max_force_N"], m["F_d_N"]
+    _realtime_checks(m, [  # one answer in four is lost
+        (abs(mean - f_d) <= 0.5, f"mean force {mean:.3f} N, F_d {f_d:g} +- 0.5 N"),
+        (mx < 2 * f_d, f"max force {mx:.3f} N, not below 2 F_d")])
 
 
 def test_a_node_on_a_wrong_topic_fails_the_run_naming_both(tmp_path: Path) -> None:
