@@ -50,7 +50,7 @@ from services.launch.supervise import CONTROLLER_GRACE_S
 from services.recorder.outputs import finish_run
 from services.ros2 import BRIDGE_TOKEN, NODE_PROCESS, bridge_command
 from services.runtime import machine_probe
-from services.runtime.external import ExternalController
+from services.runtime.external import ControllerSilent, ExternalController
 from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S, HostOptions
 from services.runtime.local_host import LocalHost, local_hosts
 from services.runtime.lockstep import ClockMaster, LockstepSummary
@@ -156,6 +156,11 @@ class _Progress:
                     f"wall {now - self.t_wall0:6.1f} s  force {self.force_N:6.2f} N")
         sys.stderr.write(line + ("\n" if final else ""))
         sys.stderr.flush()
+
+
+#: Lockstep, no reply: how long the launcher waits for the ROS 2 bridge to end itself with
+#: its own reason (it gives up 2 s before the rig's timeout; this covers a starved bridge).
+_BRIDGE_VERDICT_S = 10.0
 
 
 class _Rig:
@@ -335,6 +340,7 @@ class _Rig:
                     result["summary"] = master.run()
             except LockstepError as exc:
                 result["error"] = str(exc)
+                result["silent"] = isinstance(exc, ControllerSilent)
             except Exception as exc:  # reported below as the run's failure
                 result["error"] = f"{type(exc).__name__}: {exc}"
 
@@ -348,12 +354,26 @@ class _Rig:
             if time.monotonic() > deadline:
                 raise RunFailed("lockstep run exceeded its wall-time bound")
         if "error" in result:
+            if result.get("silent") and self.ros2_cmd is not None:
+                self._let_bridge_say_why()
             dead = [p for p in self.procs if not p.alive() and p.popen.returncode]
             who = f" (service {', '.join(p.name for p in dead)} died)" if dead else ""
             last = "".join(f"\n{p.name}: {p.tail(2)}" for p in dead)
             raise RunFailed(f"lockstep failed{who}: {result['error']}{last}")
         summary: LockstepSummary = result["summary"]
         return summary
+
+    def _let_bridge_say_why(self) -> None:
+        """The rig waited for a reply in vain: give the ROS 2 bridge (bounded) the moment
+        to end itself. It gives up on a reply before the rig does and exits naming the
+        topic it waited on and what the node published; on a loaded machine it may still
+        be on its way out when the rig's own timeout fires, and that message is the one
+        worth quoting (its last log line, through the dead-process tail below)."""
+        bridge = next((p for p in self.procs if p.name == "controller"), None)
+        if bridge is None:
+            return
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            bridge.popen.wait(timeout=_BRIDGE_VERDICT_S)
 
     # -- realtime -----------------------------------------------------------------------
     def run_realtime(self) -> None:

@@ -43,7 +43,11 @@ from services.runtime.participants import (
     ParticipantSpec,
 )
 
-__all__ = ["ExternalController"]
+__all__ = ["ControllerSilent", "ExternalController"]
+
+
+class ControllerSilent(LockstepError):
+    """No reply to a sample within the timeout, or the controller process exited."""
 
 #: One arrival: the decoded command, or the decode error with the raw payload.
 _Arrival = tuple[VelocityCommand | DecodeError, bytes, int]
@@ -155,7 +159,7 @@ class ExternalController(InProcessParticipant):
                 left = deadline - time.monotonic()
                 gone = not self._alive()
                 if left <= 0 or gone:
-                    raise LockstepError(self._silence(want, t_ns, gone))
+                    raise ControllerSilent(self._silence(want, t_ns, gone))
                 self._cond.wait(min(left, 0.2))
 
     def _silence(self, want: int, t_ns: int, gone: bool) -> str:

@@ -19,7 +19,12 @@ from services.launch import run_scenario
 from services.launch.run import realtime_timing_warnings
 from services.recorder.mcap_writer import read_recording
 from tests.integration.test_external_lockstep import recording
-from tests.support.ros2.netns import forcehil_in_netns, node_cmd, require_ros2
+from tests.support.ros2.netns import (
+    forcehil_in_netns,
+    forcehil_in_netns_together,
+    node_cmd,
+    require_ros2,
+)
 from tests.support.tools import require
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -33,10 +38,14 @@ def _ros2() -> None:
     require_ros2()
 
 
+def _args(out: Path, node: str, *extra: str, runtime: str = "lockstep") -> list[str]:
+    return ["run", "default", "--runtime", runtime, "--duration", DURATION,
+            "--quiet", "--out", str(out), "--ros2-controller", node, *extra]
+
+
 def _run(out: Path, node: str, *extra: str,
          runtime: str = "lockstep") -> subprocess.CompletedProcess[str]:
-    return forcehil_in_netns(["run", "default", "--runtime", runtime, "--duration", DURATION,
-                              "--quiet", "--out", str(out), "--ros2-controller", node, *extra])
+    return forcehil_in_netns(_args(out, node, *extra, runtime=runtime))
 
 
 def _metrics(out: Path) -> dict:
@@ -49,9 +58,12 @@ def _events(out: Path) -> list:
 
 
 def test_pi_node_holds_force_in_lockstep_and_three_runs_are_identical(tmp_path: Path) -> None:
+    # The three at once, each in a namespace of its own: lockstep owes the same recording
+    # whatever the timing, and three rigs sharing the CPUs time each other differently.
+    done = forcehil_in_netns_together([_args(tmp_path / f"r{i}", node_cmd(PI))
+                                       for i in range(3)])
     runs = []
-    for i in range(3):
-        r = _run(tmp_path / f"r{i}", node_cmd(PI))
+    for i, r in enumerate(done):
         assert r.returncode == 0, r.stderr[-3000:]
         runs.append(recording(tmp_path / f"r{i}" / "recording.mcap"))
     m = _metrics(tmp_path / "r0")
@@ -157,12 +169,15 @@ def test_hostile_twists_are_rejected_counted_and_the_rig_keeps_regulating(
 
 def test_a_node_on_a_wrong_topic_fails_the_run_naming_both(tmp_path: Path) -> None:
     t0 = time.monotonic()
-    r = _run(tmp_path / "wrong", node_cmd(PI, "twist_topic:=/wrong/twist"))
+    # No publisher on the twist topic ever comes: 1 s of the bridge's wait for one (5 s by
+    # default) is enough to see that it goes on without.
+    r = _run(tmp_path / "wrong", node_cmd(PI, "twist_topic:=/wrong/twist"),
+             "--set", "ros2.twist_wait_s=1")
     took = time.monotonic() - t0
     assert r.returncode == 1
     assert "/servo_node/delta_twist_cmds" in r.stderr, r.stderr[-3000:]
     assert "/wrong/twist (geometry_msgs/msg/TwistStamped): " in r.stderr, r.stderr[-3000:]
-    # Bounded: start-up, then at most 5 s for a twist publisher and 8 s for the answer
+    # Bounded: start-up, then at most 1 s for a twist publisher and 8 s for the answer
     # (not the 30 s token wait, nor a hang); the timing itself is the benchmarks' business.
     assert took < 120.0, took
     assert "within 8 s of the sample" in r.stderr, r.stderr[-3000:]

@@ -14,12 +14,14 @@ import os
 import random
 import subprocess
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
 from tests.support.tools import require, require_root, require_tool
 
-__all__ = ["NODES", "forcehil_in_netns", "node_cmd", "require_ros2"]
+__all__ = ["NODES", "forcehil_in_netns", "forcehil_in_netns_together", "node_cmd",
+           "require_ros2"]
 
 REPO = Path(__file__).resolve().parents[3]
 NODES = Path(__file__).resolve().parent
@@ -40,13 +42,44 @@ def node_cmd(name: str, *params: str) -> str:
     return f"{sys.executable} {NODES / name}{ros_args}"
 
 
-def forcehil_in_netns(args: Sequence[str], timeout_s: float = 240.0
-                      ) -> subprocess.CompletedProcess[str]:
-    """``forcehil ARGS`` in a fresh network namespace (see the module docstring)."""
+def _netns_popen(args: Sequence[str]) -> subprocess.Popen[str]:
     env = dict(os.environ)
     env.update({"ROS_DOMAIN_ID": str(random.SystemRandom().randint(1, 101)),
                 "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"})
     argv = ["unshare", "-n", "sh", "-c", 'ip link set lo up && exec "$@"', "sh",
             sys.executable, "-m", "services.apps.cli", *args]
-    return subprocess.run(argv, cwd=REPO, env=env, capture_output=True, text=True,
-                          timeout=timeout_s)
+    return subprocess.Popen(argv, cwd=REPO, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def forcehil_in_netns(args: Sequence[str], timeout_s: float = 240.0
+                      ) -> subprocess.CompletedProcess[str]:
+    """``forcehil ARGS`` in a fresh network namespace (see the module docstring)."""
+    (done,) = forcehil_in_netns_together([args], timeout_s)
+    return done
+
+
+def forcehil_in_netns_together(runs: Sequence[Sequence[str]], timeout_s: float = 240.0
+                               ) -> list[subprocess.CompletedProcess[str]]:
+    """Several ``forcehil ARGS`` at once, each in a namespace of its own (its own ``lo``,
+    so their Zenoh ports cannot meet, and its own random ``ROS_DOMAIN_ID``); the results
+    in the order given. Every one is waited for within ``timeout_s`` in all; on a timeout
+    (or any error) the ones still running get SIGTERM (the launcher then stops its
+    children), SIGKILL 15 s later, by their PIDs, and it raises."""
+    procs = [_netns_popen(a) for a in runs]
+    deadline = time.monotonic() + timeout_s
+    out: list[subprocess.CompletedProcess[str]] = []
+    try:
+        for p in procs:
+            so, se = p.communicate(timeout=max(0.0, deadline - time.monotonic()))
+            out.append(subprocess.CompletedProcess(p.args, p.returncode, so, se))
+    finally:
+        for p in procs:
+            if p.poll() is None:  # unshare exec'd sh, sh the launcher: this PID is it
+                p.terminate()
+                try:
+                    p.communicate(timeout=15.0)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.communicate()
+    return out
