@@ -1,7 +1,7 @@
 """The ROS 2 bridge: one rclpy node that is the rig's controller participant.
 
-On its Zenoh side it is an ordinary PROTOCOL.md controller: one subscriber on
-``forcehil/<rig>/*/*`` (wrench and robot state, in publish order), a publisher on
+On its Zenoh side it is an ordinary PROTOCOL.md controller: one subscriber for the
+wrench and the robot state, in publish order (:mod:`services.ros2.keys`), a publisher on
 ``robot/command``, and the ``alive/controller`` token declared after both, once a ROS 2
 node has subscribed to the wrench topic. So the rig's lockstep needs no change: the
 launcher's :class:`~services.runtime.external.ExternalController` waits for the
@@ -68,6 +68,7 @@ from protocol import (
 )
 from services.config.ros2 import Ros2Config
 from services.ros2.census import TopicCensus
+from services.ros2.keys import rig_keys
 
 __all__ = ["Bridge", "BridgeSettings", "ros_time"]
 
@@ -204,9 +205,10 @@ class Bridge:
         Only once a ROS 2 node listens: until then the bridge does not subscribe, so
         whoever checks for a subscriber to the rig's wrench sees none.
         """
-        # One subscriber for every rig message: Zenoh keeps the publish order within one
-        # subscriber only (PROTOCOL.md, "Lockstep").
-        self._zsub = self._session.declare_subscriber(self._prefix + "*/*", self._on_zenoh)
+        # One subscriber for the wrench and the state: Zenoh keeps the publish order within
+        # one subscriber only (PROTOCOL.md, "Lockstep"); not the plant's truth (keys.py).
+        self._zsub = self._session.declare_subscriber(rig_keys(self.settings.rig),
+                                                      self._on_zenoh)
         self._token = self._session.liveliness().declare_token(
             liveliness_key(self.settings.rig, "controller"))
 
@@ -233,10 +235,14 @@ class Bridge:
                 self._relay(m)
 
     def _relay(self, m: Message) -> None:
-        """Publish ``m`` on ROS (the lock held): the clock first at a new instant."""
+        """Publish ``m`` on ROS (the lock held): the clock first at a new instant. The
+        clock and the states only to matched subscribers: a message no reader is matched
+        to reaches no one anyway (volatile), and building it cost the bridge ~50-100 µs
+        per state, 125 states a second on the default rig."""
         if m.stamp_ns > self._clock_ns:
             self._clock_ns = m.stamp_ns
-            self._pub_clock.publish(Clock(clock=ros_time(m.stamp_ns)))
+            if self._pub_clock.get_subscription_count():
+                self._pub_clock.publish(Clock(clock=ros_time(m.stamp_ns)))
         if isinstance(m, RobotState):
             self._publish_state(m)
             return
@@ -252,20 +258,22 @@ class Bridge:
         self._pub_wrench.publish(w)
 
     def _publish_state(self, m: RobotState) -> None:
-        js = JointState()
-        js.header.stamp = ros_time(m.measured_ns)
-        js.name = list(self.settings.joint_names[:len(m.q_rad)])
-        js.position = [float(v) for v in m.q_rad]
-        js.velocity = [float(v) for v in m.qdot_rad_s]
-        ps = PoseStamped()
-        ps.header.stamp = ros_time(m.measured_ns)
-        ps.header.frame_id = self._cfg.base_frame
-        p, q = ps.pose.position, ps.pose.orientation
-        p.x, p.y, p.z = m.tool_position_m
-        q.x, q.y, q.z, q.w = m.tool_orientation_xyzw
         self.counts["state"] += 1
-        self._pub_joints.publish(js)
-        self._pub_pose.publish(ps)
+        if self._pub_joints.get_subscription_count():
+            js = JointState()
+            js.header.stamp = ros_time(m.measured_ns)
+            js.name = list(self.settings.joint_names[:len(m.q_rad)])
+            js.position = [float(v) for v in m.q_rad]
+            js.velocity = [float(v) for v in m.qdot_rad_s]
+            self._pub_joints.publish(js)
+        if self._pub_pose.get_subscription_count():
+            ps = PoseStamped()
+            ps.header.stamp = ros_time(m.measured_ns)
+            ps.header.frame_id = self._cfg.base_frame
+            p, q = ps.pose.position, ps.pose.orientation
+            p.x, p.y, p.z = m.tool_position_m
+            q.x, q.y, q.z, q.w = m.tool_orientation_xyzw
+            self._pub_pose.publish(ps)
 
     # -- ROS -> rig -----------------------------------------------------------------------
     def _on_twist(self, msg: TwistStamped) -> None:

@@ -83,3 +83,19 @@ def test_check_controller_needs_exactly_one_command(capsys: pytest.CaptureFixtur
     assert main(["check-controller"]) == 2
     assert main(["check-controller", "a", "--ros2-controller", "b"]) == 2
     assert "one" in capsys.readouterr().err
+
+
+def test_the_bridge_subscribes_to_the_wrench_and_state_and_not_the_truth() -> None:
+    import zenoh
+
+    from protocol import Topic, key
+    from services.ros2.keys import NEEDED, rig_keys
+
+    sub = zenoh.KeyExpr(rig_keys("r1"))
+    got = {t for t in Topic
+           if sub.intersects(zenoh.KeyExpr(key("r1", t))) or
+           sub.intersects(zenoh.KeyExpr(key("r1", t, "x")))}
+    assert set(NEEDED) <= got
+    # Joint targets come along (125 a second, dropped); nothing else of the rig does.
+    assert got == {*NEEDED, Topic.JOINT_TARGETS}, got
+    assert not sub.intersects(zenoh.KeyExpr(key("r2", Topic.WRENCH)))
