@@ -102,6 +102,15 @@ def _rig_lateness_p99_ns(m: dict) -> float:
                default=0.0)
 
 
+def _within(x: float | None, target: float, band: float) -> bool:
+    return x is not None and abs(x - target) <= band
+
+
+def _n(x: float | None) -> str:
+    """A figure of the metrics (None: no sample in the statistics window)."""
+    return "none" if x is None else f"{x:.3f}"
+
+
 def _realtime_checks(m: dict, checks: list[tuple[bool, str]]) -> None:
     """Assert a realtime run's controller checks (the force band and what it rests on).
 
@@ -145,7 +154,7 @@ def test_pi_node_holds_force_in_realtime(tmp_path: Path) -> None:
          f"{rs['link.command.delivered']:.0f} twists delivered for {n} samples"),
         (rs.get("rejected.robot/command", 0) == 0,
          f"{rs.get('rejected.robot/command', 0):.0f} twists rejected"),
-        (abs(mean - f_d) <= 0.2, f"mean force {mean:.3f} N, F_d {f_d:g} +- 0.2 N")])
+        (_within(mean, f_d, 0.2), f"mean force {_n(mean)} N, F_d {f_d:g} +- 0.2 N")])
 
 
 def test_hostile_twists_are_rejected_counted_and_the_rig_keeps_regulating(
@@ -155,16 +164,18 @@ def test_hostile_twists_are_rejected_counted_and_the_rig_keeps_regulating(
     r = _run(out, node_cmd(PI, "hostile_every:=4"), "--shared-emulator", runtime="realtime")
     assert r.returncode == 0, r.stderr[-3000:]
     m = _metrics(out)
-    rejected = m["services"]["robot_server"]["values"]["rejected.robot/command"]
+    rejected = m["services"]["robot_server"]["values"].get("rejected.robot/command", 0)
     n_samples = m["n_samples"]
-    assert rejected >= 0.9 * n_samples / 4 - 2, (rejected, n_samples)
     frame = [e for e in _events(out) if e.source == "forcehil_bridge"]
     assert frame and "'tool0'" in frame[0].detail and frame[0].values["count"] >= 1
     assert not [e for e in _events(out) if e.kind == "protective_stop"]
     mean, mx, f_d = m["mean_force_N"], m["max_force_N"], m["F_d_N"]
     _realtime_checks(m, [  # one answer in four is lost
-        (abs(mean - f_d) <= 0.5, f"mean force {mean:.3f} N, F_d {f_d:g} +- 0.5 N"),
-        (mx < 2 * f_d, f"max force {mx:.3f} N, not below 2 F_d")])
+        # Counted as the robot server handles them: a rig seconds behind has not yet.
+        (rejected >= 0.9 * n_samples / 4 - 2,
+         f"{rejected:.0f} twists rejected for {n_samples} samples, one in four hostile"),
+        (_within(mean, f_d, 0.5), f"mean force {_n(mean)} N, F_d {f_d:g} +- 0.5 N"),
+        (mx is not None and mx < 2 * f_d, f"max force {_n(mx)} N, not below 2 F_d")])
 
 
 def test_a_node_on_a_wrong_topic_fails_the_run_naming_both(tmp_path: Path) -> None:
