@@ -9,8 +9,10 @@ fidelity: timer lateness, achieved periods against the grid, overruns.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
+from typing import Any
 
 import zenoh
 
@@ -42,12 +44,16 @@ from services.runtime.looptrace import (
     read_steal_ns,
     warm_up,
 )
+from services.runtime.realtime_tx import PutSender, QueuedPublisher, gil_switch_interval
 from services.runtime.zenoh_session import LivelinessWatcher
 
 __all__ = ["SPIN_NS", "START_T0_KEY", "START_UNTIL_KEY", "RealtimeHost", "wait_until_due"]
 
 #: sleep until this long before a deadline, then spin (notes/zenoh.md)
 SPIN_NS = 200_000
+#: at the end, how long the session's sender may take to hand its queue to Zenoh (s):
+#: more than Zenoh's 5 s ``wait_before_close`` on a blocked transport
+FLUSH_TIMEOUT_S = 10.0
 #: Manifest keys of the realtime start tick (``ClockTick`` round 0).
 START_T0_KEY = "t0_monotonic_ns"
 START_UNTIL_KEY = "until_ns"
@@ -69,11 +75,13 @@ def wait_until_due(inbox: Inbox, arrived: Callable[[], bool], wakeup_ns: int | N
 class RealtimeHost(ServiceHost):
     """One core on wall-clock deadlines; stops at ``until_ns``, a stop tick or a signal."""
 
-    #: BLOCK, as in lockstep. DROP was tried (issue 27: with BLOCK a put toward a starved
-    #: swapped controller once waited 5.0 s, Zenoh's block timeout), but under a fuzz
-    #: flood it lost the rig's own messages on their way to the recorder
-    #: (tests/robustness/test_fuzz.py counted 26533 of 30000 invalid inputs in the last
-    #: ServiceStats it received), and the recording must hold everything the rig did.
+    #: BLOCK, as in lockstep: the recording must hold everything the rig did. DROP was
+    #: tried and lost the rig's own messages toward the recorder under a fuzz flood
+    #: (tests/robustness/test_fuzz.py counted 26533 of 30000). The loop itself never
+    #: waits in a put: its puts go through the session's :class:`PutSender` thread
+    #: (services/runtime/realtime_tx.py), so a subscriber that stops reading (a starved
+    #: swapped controller: one put waited 5.0 s, Zenoh's block timeout) holds that
+    #: thread, not the timers.
     congestion_control = zenoh.CongestionControl.BLOCK
 
     def __init__(self, core: ServiceCore, session: zenoh.Session, options: HostOptions) -> None:
@@ -93,6 +101,9 @@ class RealtimeHost(ServiceHost):
         self._grid_ns: int | None = grid if isinstance(grid, int) and grid > 0 else None
         self._grid_phase: int | None = None
         self._overruns = 0
+        #: the session's puts, off the loop (a group's members share the group's)
+        self.tx = PutSender(name=f"forcehil-tx-{core.name}")
+        self._qpubs: dict[tuple[Topic, str], QueuedPublisher] = {}
         warm_up()  # here, before any t0 is set: it takes a while the first time
         #: where the loop's time goes (a group's members share the group's)
         self.trace = LoopTrace()
@@ -108,9 +119,29 @@ class RealtimeHost(ServiceHost):
         self._win_steal = read_steal_ns()
         self._win_t = time.monotonic_ns()
 
+    def _pub(self, topic: Topic, suffix: str = "") -> Any:
+        """The key's publisher, its puts queued to the session's sender thread. Stats and
+        events are always queued (they carry the overflow count); data is dropped, and
+        counted, only when the queue is full."""
+        p = self._qpubs.get((topic, suffix))
+        if p is None:
+            p = QueuedPublisher(self.tx, super()._pub(topic, suffix),
+                                always=topic in (Topic.STATS, Topic.EVENTS))
+            self._qpubs[(topic, suffix)] = p
+        return p
+
+    def run(self) -> int:
+        try:
+            return super().run()
+        finally:
+            # Everything queued reaches Zenoh before the session closes (bounded).
+            if not self.tx.close(FLUSH_TIMEOUT_S):
+                print(f"service host {self.name}: {self.tx.pending()} messages not sent "
+                      f"within {FLUSH_TIMEOUT_S:g} s at the end", file=sys.stderr)
+
     def publish(self, outs: list[Outbound]) -> None:
-        # Encoding and the Zenoh put timed apart: a put held by congestion control
-        # (BLOCK toward a slow subscriber) shows as put time off CPU.
+        # Encoding and the put timed apart. The put is a queue append (PutSender): a put
+        # held by congestion control waits in the sender thread, not here.
         if not outs:
             return
         tr = self.trace
@@ -157,6 +188,7 @@ class RealtimeHost(ServiceHost):
             v["period_dev_p99_ns"] = self._abs_devs.percentile(99)
             v["period_max_dev_ns"] = float(self._abs_devs.max or 0)
         v["overruns"] = float(self._overruns)
+        v.update(self.tx.figures())
         self._window_stats(v)
 
     def _window_stats(self, v: dict[str, float]) -> None:
@@ -191,7 +223,8 @@ class RealtimeHost(ServiceHost):
 
     def _main(self, watcher: LivelinessWatcher) -> None:
         try:
-            self._run_realtime()
+            with gil_switch_interval():
+                self._run_realtime()
         finally:
             self.trace.stop()
         if self.opt.stats:  # the final figures, whatever the interval

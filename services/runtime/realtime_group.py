@@ -44,7 +44,8 @@ from services.runtime.looptrace import (
     WAIT,
     LoopTrace,
 )
-from services.runtime.realtime import RealtimeHost, wait_until_due
+from services.runtime.realtime import FLUSH_TIMEOUT_S, RealtimeHost, wait_until_due
+from services.runtime.realtime_tx import PutSender, gil_switch_interval
 from services.runtime.schedule import (
     Delivery,
     Instant,
@@ -72,6 +73,7 @@ class _Member(RealtimeHost):
         self.group = group
         self.inbox = group.inbox  # the zenoh callbacks wake the group's one loop
         self.trace = group.trace  # one thread: one loop's phases for every member
+        self.tx = group.tx  # one session: one sender, so publish order is kept
         self._trace_at_fire = self._win_trace = self.trace.snapshot()
         #: inputs that only processes elsewhere produce: subscribed on Zenoh
         self.subscribe: list[Topic] = []
@@ -112,6 +114,8 @@ class RealtimeGroup:
         self.max_passes = max_passes
         self.inbox = Inbox()
         self.trace = LoopTrace()
+        #: the session's puts, off the loop (services/runtime/realtime_tx.py)
+        self.tx = PutSender(name="forcehil-tx-group")
         #: (CLOCK_MONOTONIC arrival ns, member, topic, message | decode error), guarded by
         #: the inbox's lock
         self.stream: list[tuple[int, _Member, Topic, Message | DecodeError]] = []
@@ -280,7 +284,8 @@ class RealtimeGroup:
                 for m in self.members:
                     stack.enter_context(announce(s, rig, m.name))
                 try:
-                    self._loop()
+                    with gil_switch_interval():
+                        self._loop()
                 finally:
                     self.trace.stop()
                 if self.opt.stats:  # the final figures, whatever the interval
@@ -299,5 +304,9 @@ class RealtimeGroup:
                 print(f"realtime group: could not publish the error: {exc2}", file=sys.stderr)
             return 1
         finally:
+            # Everything queued reaches Zenoh before the session closes (bounded).
+            if not self.tx.close(FLUSH_TIMEOUT_S):
+                print(f"realtime group: {self.tx.pending()} messages not sent within "
+                      f"{FLUSH_TIMEOUT_S:g} s at the end", file=sys.stderr)
             for sub in subs:
                 sub.undeclare()

@@ -85,6 +85,7 @@ def test_a_late_timer_is_an_event_naming_the_phase_and_a_window() -> None:
     time.sleep(0.004)  # the loop held up in "stats"
     tr.switch(back)
     host._record_fire(8 * MS, 8 * MS + STALL_NS + 1)
+    assert host.tx.flush(10.0)  # puts leave through the session's sender thread
     events = [decode(d, Event) for k, d in session.sent if "/events/timing/" in k]
     assert len(events) == 1
     ev = events[0]
@@ -92,6 +93,7 @@ def test_a_late_timer_is_an_event_naming_the_phase_and_a_window() -> None:
     assert ev.values["stats_ns"] >= 4 * MS and "stats" in ev.detail
     for k in range(3, 3 + 2 * STALL_EVENTS_PER_S):  # rate-limited per window
         host._record_fire(4 * k * MS, 4 * k * MS + 3 * STALL_NS)
+    assert host.tx.flush(10.0)
     sent = sum("/events/timing/" in k for k, _ in session.sent)
     assert sent == STALL_EVENTS_PER_S
     v = host._stats_values()

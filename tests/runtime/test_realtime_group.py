@@ -57,6 +57,7 @@ def test_a_group_of_every_core_publishes_what_inprocess_does() -> None:
                                       stats=False))
     group.opt.t0_ns = time.monotonic_ns() + 20 * MS
     group._loop()
+    assert group.tx.flush(10.0)  # puts leave through the session's sender thread
     got = {k: v for k, v in session.puts.items() if v}
     assert set(got) == set(ref)
     for k in ref:
@@ -84,6 +85,7 @@ def test_a_late_group_still_handles_each_timer_at_its_instant() -> None:
     opts = HostOptions(rig="grp", runtime="realtime", until_ns=20 * MS, stats=False)
     group = RealtimeGroup([sensor, plant], session, opts)  # type: ignore[arg-type]
     group._loop()
+    assert group.tx.flush(10.0)  # puts leave through the session's sender thread
     truth = [decode(b, TOPIC_TYPES[Topic.TRUTH]).stamp_ns
              for b in session.puts[key("grp", Topic.TRUTH)]]
     wrench = [decode(b, TOPIC_TYPES[Topic.WRENCH]).stamp_ns
