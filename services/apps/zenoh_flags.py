@@ -43,4 +43,5 @@ def zenoh_options(args: argparse.Namespace, env: Mapping[str, str] | None = None
         connect=tuple(args.connect) if getattr(args, "connect", None) else base.connect,
         listen=tuple(args.listen) if getattr(args, "listen", None) else base.listen,
         cfg_file=getattr(args, "cfg", None) or base.cfg_file,
+        extra=base.extra,
     )

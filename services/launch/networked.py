@@ -56,10 +56,13 @@ from services.runtime.local_host import LocalHost, local_hosts
 from services.runtime.lockstep import ClockMaster, LockstepSummary
 from services.runtime.participants import InProcessParticipant, LockstepError, spec_of
 from services.runtime.zenoh_session import (
+    ENV_BLOCK_ZIDS,
+    ENV_ZID,
     LivelinessWatcher,
     ZenohOptions,
     any_port_endpoint,
     free_tcp_endpoint,
+    new_zid,
     open_session,
 )
 
@@ -183,7 +186,16 @@ class _Rig:
         self.progress = progress
         self.procs: list[ServiceProcess] = []
         self.logs = out / "logs"
-        self.env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        self.env = {k: v for k, v in os.environ.items() if k not in (ENV_ZID, ENV_BLOCK_ZIDS)}
+        self.env["PYTHONUNBUFFERED"] = "1"
+        #: realtime, default topology: a Zenoh id per rig process (the recorder and the
+        #: emulated hardware); puts toward them block, toward others (a controller) drop
+        #: (zenoh_session.rig_qos). Not with the user's own topology: through a router
+        #: the egress face is the router's, not the recorder's.
+        self.zids: dict[str, str] = {}
+        if runtime == "realtime" and not (net.connect or net.mode in ("client", "router")):
+            rig_procs = ["recorder", *([EMULATOR_PROCESS] if self.shared else EMULATOR_CORES)]
+            self.zids = {n: new_zid() for n in rig_procs}
         # the children the launcher starts from this build (not the user's controller)
         self.names = ([] if self.hosted else list(EMULATOR_CORES)) + \
             ([] if self.external else ["controller"])
@@ -195,7 +207,12 @@ class _Rig:
         cmd = child_command(name, self.out / "scenario.resolved.yaml", self.runtime, self.s.rig,
                             self.topo.listen_for(), list(self.topo.connect),
                             self.topo.child_mode, **kw)
-        spawn(name, cmd, self.logs, role_env(self.env, self.net.cfg_file, name), self.procs)
+        env = role_env(self.env, self.net.cfg_file, name)
+        if self.zids:
+            if name in self.zids:
+                env[ENV_ZID] = self.zids[name]
+            env[ENV_BLOCK_ZIDS] = ",".join(z for n, z in self.zids.items() if n != name)
+        spawn(name, cmd, self.logs, env, self.procs)
 
     def start_children(self) -> None:
         self.logs.mkdir(parents=True, exist_ok=True)

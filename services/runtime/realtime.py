@@ -45,7 +45,7 @@ from services.runtime.looptrace import (
     warm_up,
 )
 from services.runtime.realtime_tx import PutSender, QueuedPublisher, gil_switch_interval
-from services.runtime.zenoh_session import LivelinessWatcher
+from services.runtime.zenoh_session import LivelinessWatcher, rig_block_zids
 
 __all__ = ["SPIN_NS", "START_T0_KEY", "START_UNTIL_KEY", "RealtimeHost", "wait_until_due"]
 
@@ -75,19 +75,26 @@ def wait_until_due(inbox: Inbox, arrived: Callable[[], bool], wakeup_ns: int | N
 class RealtimeHost(ServiceHost):
     """One core on wall-clock deadlines; stops at ``until_ns``, a stop tick or a signal."""
 
-    #: BLOCK, as in lockstep: the recording must hold everything the rig did. DROP was
-    #: tried and lost the rig's own messages toward the recorder under a fuzz flood
-    #: (tests/robustness/test_fuzz.py counted 26533 of 30000). The loop itself never
-    #: waits in a put: its puts go through the session's :class:`PutSender` thread
-    #: (services/runtime/realtime_tx.py), so a subscriber that stops reading (a starved
-    #: swapped controller: one put waited 5.0 s, Zenoh's block timeout) holds that
-    #: thread, not the timers.
+    #: BLOCK, as in lockstep, unless the launcher named the rig's own processes
+    #: (:data:`~services.runtime.zenoh_session.ENV_BLOCK_ZIDS`): then DROP, and the
+    #: session's egress overwrite makes every put toward those processes (the recorder,
+    #: the emulated hardware) BLOCK, so the recording holds everything, while toward any
+    #: other subscriber (a swapped controller, a monitor) a put waits at most 0.1 ms and
+    #: is dropped for that subscriber alone (services/runtime/zenoh_session.py
+    #: ``rig_qos``). DROP for every destination was tried and lost the rig's own messages
+    #: toward the recorder under tests/robustness/test_fuzz.py's flood (26533 of 30000);
+    #: BLOCK for every destination let a starved swapped controller hold a put for 5.0 s,
+    #: Zenoh's block timeout, after which Zenoh closed its transport. The loop itself
+    #: never waits in a put either way: its puts go through the session's
+    #: :class:`PutSender` thread (services/runtime/realtime_tx.py).
     congestion_control = zenoh.CongestionControl.BLOCK
 
     def __init__(self, core: ServiceCore, session: zenoh.Session, options: HostOptions) -> None:
         if options.runtime != "realtime":
             raise ValueError("a RealtimeHost runs in realtime only")
         super().__init__(core, session, options)
+        if rig_block_zids():
+            self.congestion_control = zenoh.CongestionControl.DROP
         # Histograms, not lists: sorting a run's samples at every ServiceStats cost
         # ~1.5 ms per second of run, in one go, on the loop (a 90 ms stall at 60 s).
         self._fire_dev_ns = Quantiles()  # actual - scheduled, per timer

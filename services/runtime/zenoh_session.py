@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import socket
 import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -29,11 +30,13 @@ import zenoh
 from protocol import liveliness_key, liveliness_prefix, validate_rig
 
 __all__ = [
+    "ENV_BLOCK_ZIDS",
     "ENV_CONFIG",
     "ENV_CONNECT",
     "ENV_LISTEN",
     "ENV_MODE",
     "ENV_RIG",
+    "ENV_ZID",
     "ZENOH_MODES",
     "LivelinessWatcher",
     "ZenohOptions",
@@ -41,7 +44,10 @@ __all__ = [
     "any_port_endpoint",
     "free_tcp_endpoint",
     "from_env",
+    "new_zid",
     "open_session",
+    "rig_block_zids",
+    "rig_qos",
 ]
 
 ENV_RIG = "FORCEHIL_RIG"
@@ -49,6 +55,15 @@ ENV_MODE = "FORCEHIL_ZENOH_MODE"
 ENV_CONNECT = "FORCEHIL_ZENOH_CONNECT"
 ENV_LISTEN = "FORCEHIL_ZENOH_LISTEN"
 ENV_CONFIG = "FORCEHIL_ZENOH_CONFIG"
+#: The session's own Zenoh id (hex), set by the launcher for the rig's realtime children.
+ENV_ZID = "FORCEHIL_ZENOH_ID"
+#: Comma-separated Zenoh ids of the rig's own processes (the recorder, the emulated
+#: hardware): puts toward them block (congestion control BLOCK, by a ``qos/network``
+#: egress overwrite), toward everyone else a realtime publisher drops (:func:`rig_qos`).
+ENV_BLOCK_ZIDS = "FORCEHIL_BLOCK_ZIDS"
+#: Toward a subscriber that does not read (DROP), how long a put may wait for room (µs)
+#: before the message is dropped for it; Zenoh's default is 1000.
+DROP_WAIT_US = 100
 
 Mode = Literal["peer", "client", "router"]
 ZENOH_MODES: tuple[str, ...] = ("peer", "client", "router")
@@ -138,6 +153,37 @@ def _split(v: str | None) -> tuple[str, ...]:
     return tuple(e.strip() for e in v.split(",") if e.strip()) if v else ()
 
 
+def new_zid() -> str:
+    """A random Zenoh id: 16 lowercase hex digits, no leading zero (Zenoh refuses one)."""
+    return f"{secrets.randbits(63) | (1 << 60):x}"
+
+
+def rig_block_zids(env: Mapping[str, str] | None = None) -> tuple[str, ...]:
+    """The rig's own processes' Zenoh ids from :data:`ENV_BLOCK_ZIDS` (empty: none set)."""
+    e = os.environ if env is None else env
+    return _split(e.get(ENV_BLOCK_ZIDS))
+
+
+def rig_qos(own_zid: str | None, block_zids: Sequence[str]) -> dict[str, str]:
+    """Config entries for a realtime rig process (issue 27): its own id, and puts that
+    block only toward the rig's own processes (``block_zids``: the recorder, the emulated
+    hardware), so the recording holds everything; toward any other subscriber (a
+    controller, a monitor) a put of a ``DROP`` publisher waits at most
+    :data:`DROP_WAIT_US` and is dropped for that subscriber alone, which its sequence
+    numbers show. Measured with zenoh 1.10.2: a subscriber asleep 8 s in its callback
+    lost messages, a slow one whose id was listed got every one of 11,549."""
+    out: dict[str, str] = {}
+    if own_zid:
+        out["id"] = json.dumps(own_zid)
+    if block_zids:
+        out["qos/network"] = json.dumps([{
+            "zids": list(block_zids), "flows": ["egress"], "messages": ["put"],
+            "overwrite": {"congestion_control": "block"}}])
+        out["transport/link/tx/queue/congestion_control/drop/wait_before_drop"] = \
+            str(DROP_WAIT_US)
+    return out
+
+
 def from_env(env: Mapping[str, str] | None = None) -> tuple[str | None, ZenohOptions]:
     """``(rig or None, options)`` from the ``FORCEHIL_*`` environment variables."""
     e = os.environ if env is None else env
@@ -150,6 +196,7 @@ def from_env(env: Mapping[str, str] | None = None) -> tuple[str | None, ZenohOpt
         connect=_split(e.get(ENV_CONNECT)),
         listen=_split(e.get(ENV_LISTEN)),
         cfg_file=e.get(ENV_CONFIG) or None,
+        extra=rig_qos(e.get(ENV_ZID) or None, rig_block_zids(e)),
     )
 
 

@@ -9,6 +9,7 @@ recorder's place) still gets every message.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -25,11 +26,15 @@ from services.runtime import HostOptions
 from services.runtime.realtime import RealtimeHost
 from services.runtime.realtime_tx import PutSender, QueuedPublisher
 from services.runtime.zenoh_session import (
+    ENV_BLOCK_ZIDS,
     LivelinessWatcher,
     ZenohOptions,
     any_port_endpoint,
     free_tcp_endpoint,
+    new_zid,
     open_session,
+    rig_block_zids,
+    rig_qos,
 )
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -165,14 +170,42 @@ class _Counter:
         self._sub.undeclare()
 
 
+def test_rig_qos_blocks_toward_the_rig_only() -> None:
+    z = new_zid()
+    assert len(z) == 16 and z[0] != "0" and int(z, 16) > 0
+    assert rig_qos(None, ()) == {}
+    entries = rig_qos(z, ("1a", "2b"))
+    assert entries["id"] == f'"{z}"'
+    rule = json.loads(entries["qos/network"])[0]
+    assert rule["zids"] == ["1a", "2b"] and rule["flows"] == ["egress"]
+    assert rule["overwrite"] == {"congestion_control": "block"}
+    assert rig_block_zids({ENV_BLOCK_ZIDS: "1a, 2b,"}) == ("1a", "2b")
+    ZenohOptions(extra=entries).to_config()  # Zenoh takes every entry
+
+
 @pytest.mark.integration
-def test_a_stalled_subscriber_holds_the_sender_not_the_timers() -> None:
-    rig = f"tx{os.getpid()}"
+@pytest.mark.parametrize("policy", ["block", "rig_qos"])
+def test_a_stalled_subscriber_holds_neither_the_timers_nor_the_recording(
+        policy: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``block``: BLOCK toward everyone (no rig ids known): the stalled subscriber holds
+    the sender thread for seconds, the timers go on, the recorder's place gets all.
+    ``rig_qos``: as the launcher sets up a realtime run, BLOCK only toward the rig's own
+    processes (here the recorder's place), DROP toward the stalled one: no put is held
+    long at all, the stalled subscriber loses messages, the recorder's place none."""
+    rig = f"tx{os.getpid()}{policy[0]}"
     stall_s = 3.0
     ep = free_tcp_endpoint()
     core = _Flood(events=4)  # ~16 MB/s: the stalled transport's buffers fill in ~1 s
-    with open_session(ZenohOptions(listen=(ep,))) as hs, \
-            open_session(ZenohOptions(connect=(ep,), listen=(any_port_endpoint(),))) as rs, \
+    rec_zid = new_zid()
+    host_extra: dict[str, str] = {}
+    if policy == "rig_qos":
+        monkeypatch.setenv(ENV_BLOCK_ZIDS, rec_zid)
+        host_extra = rig_qos(None, (rec_zid,))
+    else:
+        monkeypatch.delenv(ENV_BLOCK_ZIDS, raising=False)
+    with open_session(ZenohOptions(listen=(ep,), extra=host_extra)) as hs, \
+            open_session(ZenohOptions(connect=(ep,), listen=(any_port_endpoint(),),
+                                      extra=rig_qos(rec_zid, ()))) as rs, \
             LivelinessWatcher(rs, rig) as watch:
         counter = _Counter(rs, rig)
         stalled = subprocess.Popen(
@@ -210,9 +243,16 @@ def test_a_stalled_subscriber_holds_the_sender_not_the_timers() -> None:
     # (a loop that made the put itself waited in it until the subscriber read again).
     gaps = [b - a for a, b in zip(core.fired, core.fired[1:], strict=False)]
     assert core.fired and max(gaps) < 0.3 * stall_s * 1e9, (max(gaps) / 1e6, v)
-    # The stall really held a put (else the above proves nothing): the sender waited.
-    assert v["tx.blocked"] >= 1.0 and v["tx.put_max_ns"] > 0.5e9, v
     assert v["tx.overflow"] == 0.0
+    received = int(out.split()[-1])
+    if policy == "block":
+        # The stall really held a put (else the above proves nothing): the sender waited.
+        assert v["tx.blocked"] >= 1.0 and v["tx.put_max_ns"] > 0.5e9, v
+    else:
+        # DROP toward the stalled subscriber: it lost messages, no put waited for it
+        # (wide: Zenoh's wait before a drop is 0.1 ms here), the recorder's place lost none.
+        assert received < n_truth + n_events, (received, n_truth, n_events)
+        assert v["tx.put_max_ns"] < 0.5e9, v
     print(f"timers {len(core.fired)}, largest gap {max(gaps) / 1e6:.1f} ms, longest put "
           f"{v['tx.put_max_ns'] / 1e6:.0f} ms, queue max {v['tx.depth_max']:.0f}; "
           f"stalled subscriber: {out.strip()}")
