@@ -108,6 +108,29 @@ def test_realtime_warnings_name_the_cause_and_the_machine() -> None:
     assert machine_line({}) is None
 
 
+def test_realtime_cause_lines_name_a_held_put_lost_messages_and_a_starved_controller() -> None:
+    from services.launch.run import realtime_cause_lines, realtime_timing_warnings
+
+    tx = {"tx.queued": 9000.0, "tx.overflow": 0.0, "tx.put_max_ns": 5.0e9}
+    m: dict[str, object] = {
+        "services": {n: {"values": dict(tx)} for n in ("plant", "ft_sensor")},  # one sender
+        "controller_scheduling": {"cpu_s": 1.2, "runqueue_s": 24.7, "span_s": 30.0}}
+    lines = realtime_cause_lines(m)
+    assert len(lines) == 2, lines  # the shared sender named once
+    assert "put waited 5000 ms in the sender thread" in lines[0]
+    assert "waited 24.7 s of the 30 s run for a CPU" in lines[1] and "chrt -f 40" in lines[1]
+    m["services"] = {"plant": {"values": {**tx, "tx.overflow": 12.0, "tx.put_max_ns": 0.0}}}
+    m["controller_scheduling"] = {"cpu_s": 1.0, "runqueue_s": 0.5, "span_s": 30.0}
+    assert realtime_cause_lines(m) == [
+        "plant: 12 messages dropped, the session's send queue full (a rig process it blocks "
+        "for, the recorder or the emulated hardware, stopped reading)"]
+    # beside late timers they follow the timers' lines
+    m["service_period"] = {"plant": {"lateness_p99_ns": 4e6, "lateness_max_ns": 9e6,
+                                     "overruns": 3.0}}
+    assert realtime_timing_warnings(m)[1:] == realtime_cause_lines(m)
+    assert realtime_cause_lines({}) == []
+
+
 def test_paper_takes_a_smoke_duration() -> None:
     args = build_parser().parse_args(["paper", "--only", "group2_flat", "--duration", "2"])
     assert args.duration == 2.0 and args.only == ["group2_flat"]

@@ -14,6 +14,7 @@ from services.launch.networked import NetworkOptions
 from services.launch.run import (
     default_out_dir,
     machine_line,
+    realtime_cause_lines,
     realtime_timing_warnings,
     run_scenario,
 )
@@ -96,9 +97,12 @@ def run_command(args: argparse.Namespace) -> int:
                 print(f"    {line}", file=sys.stderr)
             if machine:
                 print(f"    {machine}", file=sys.stderr)
-        elif machine:
-            print(f"forcehil run: realtime timers kept within 1 ms at p99; {machine}",
-                  file=sys.stderr)
+        else:
+            if machine:
+                print(f"forcehil run: realtime timers kept within 1 ms at p99; {machine}",
+                      file=sys.stderr)
+            for line in realtime_cause_lines(m):
+                print(f"forcehil run: warning: {line}", file=sys.stderr)
     failed = [r for r in (check_run_requirement(q, verdict) for q in reqs) if not r.passed]
     for r in failed:
         print(f"forcehil run: FAIL --require {r.requirement.text}: {'; '.join(r.failures)}",

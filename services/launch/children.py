@@ -117,6 +117,29 @@ def _group_members(pgid: int) -> Iterator[str]:
             yield fields[0]
 
 
+def group_schedstat(pgid: int) -> tuple[int, int] | None:
+    """(CPU ns, ns ready on a run queue) summed over the live threads of process group
+    ``pgid`` (``/proc/<pid>/task/<tid>/schedstat``); None when none is found."""
+    cpu = runq = 0
+    found = False
+    for entry in os.scandir("/proc"):
+        if not entry.name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry.name}/stat", "rb") as f:
+                stat = f.read().decode(errors="replace")
+            fields = stat[stat.rfind(")") + 2:].split()
+            if len(fields) < 3 or fields[2] != str(pgid):
+                continue
+            for tid in os.listdir(f"/proc/{entry.name}/task"):
+                with open(f"/proc/{entry.name}/task/{tid}/schedstat", encoding="ascii") as f:
+                    a, b, _ = f.read().split()
+                cpu, runq, found = cpu + int(a), runq + int(b), True
+        except (OSError, ValueError):
+            continue
+    return (cpu, runq) if found else None
+
+
 def group_alive(pgid: int) -> bool:
     """True while a process of group ``pgid`` runs; zombies (nobody reaped them,
     e.g. under a PID 1 that does not reap) do not count."""

@@ -37,7 +37,13 @@ from services.assembly import build_core
 from services.config.scenario import Scenario
 from services.controller.core import ControllerCore
 from services.core import EMULATOR_CORES, EMULATOR_PROCESS
-from services.launch.children import ServiceProcess, group_alive, spawn, stop_all
+from services.launch.children import (
+    ServiceProcess,
+    group_alive,
+    group_schedstat,
+    spawn,
+    stop_all,
+)
 from services.launch.control import (
     publish_start,
     publish_stop,
@@ -183,6 +189,8 @@ class _Rig:
         self.shared = runtime == "realtime" and shared
         #: realtime: the bare loop's lateness beside the run (machine_probe), if measured
         self.machine: dict[str, Any] | None = None
+        #: realtime, swapped controller: its CPU and run-queue time during the run (s)
+        self.controller_sched: dict[str, float] | None = None
         self.progress = progress
         self.procs: list[ServiceProcess] = []
         self.logs = out / "logs"
@@ -382,6 +390,9 @@ class _Rig:
         self.recorder_sees([n for n in names if n != "recorder"])
         # What the machine allows meanwhile, measured beside the rig (the run's warnings).
         probe = machine_probe.start_beside(self.s.duration_s)
+        ctl = next((p for p in self.procs if p.name == "controller"), None) \
+            if self.external else None
+        ctl0 = group_schedstat(ctl.popen.pid) if ctl is not None else None
         t0 = publish_start(self.session, self.s)
         end = t0 + self.s.duration_ns
         death: str | None = None
@@ -396,6 +407,12 @@ class _Rig:
             lost = [n for n in names if n not in self.watcher.alive()]
             if death is None and lost and time.monotonic_ns() < end - 200_000_000:
                 death = f"service {', '.join(lost)} died during the run"
+        if ctl is not None and ctl0 is not None:
+            ctl1 = group_schedstat(ctl.popen.pid)
+            if ctl1 is not None:  # what the swapped controller got from the OS meanwhile
+                self.controller_sched = {
+                    "cpu_s": (ctl1[0] - ctl0[0]) / 1e9, "runqueue_s": (ctl1[1] - ctl0[1]) / 1e9,
+                    "span_s": self.s.duration_s}
         result = machine_probe.collect(probe)
         self.machine = asdict(result) if result is not None else None
         if death is not None:
@@ -500,6 +517,8 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
         **({"ros2_controller_cmd": ros2_cmd} if ros2_cmd is not None else {}),
         "recording_complete": failure is None,
         **({"machine_probe": rig.machine} if rig.machine is not None else {}),
+        **({"controller_scheduling": rig.controller_sched}
+           if rig.controller_sched is not None else {}),
     })
     if failure:
         raise RunFailed(failure)

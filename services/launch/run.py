@@ -23,7 +23,7 @@ from services.recorder.outputs import RecorderSink, finish_run, run_metadata
 from services.runtime.inprocess import run_inprocess
 
 __all__ = ["LATENESS_WARN_NS", "RUNTIMES", "default_out_dir", "machine_line",
-           "realtime_timing_warnings", "run_scenario"]
+           "realtime_cause_lines", "realtime_timing_warnings", "run_scenario"]
 
 RUNTIMES: tuple[str, ...] = ("lockstep", "realtime", "inprocess")
 
@@ -137,7 +137,58 @@ def realtime_timing_warnings(metrics: Mapping[str, Any],
             mx = v.get("lateness_max_ns") or 0.0
             out.append(f"{name}: timers late by {p99 / 1e6:.1f} ms at p99 (max {mx / 1e6:.1f} ms),"
                        f" {v.get('overruns', 0):.0f} overruns{_cause(causes.get(name) or {})}")
+    if out:
+        out += realtime_cause_lines(metrics)
     return out
+
+
+def realtime_cause_lines(metrics: Mapping[str, Any]) -> list[str]:
+    """Realtime troubles beside the timers' (they are among
+    :func:`realtime_timing_warnings`' lines when timers were late too): a put held in a
+    sender thread, messages a full send queue dropped, a swapped controller that waited
+    for a CPU."""
+    return _tx_lines(metrics) + _controller_lines(metrics)
+
+
+#: A put that waited this long in a realtime session's sender thread is named (ns).
+PUT_WARN_NS = 100_000_000
+
+
+def _tx_lines(metrics: Mapping[str, Any]) -> list[str]:
+    """The realtime sender threads' figures (``tx.*``, services/runtime/realtime_tx.py)
+    when a put was held or messages were lost, once per session."""
+    out, seen = [], set()
+    for name, st in sorted((metrics.get("services") or {}).items()):
+        v = st.get("values") or {} if isinstance(st, Mapping) else {}
+        key = (v.get("tx.queued"), v.get("tx.put_max_ns"))
+        if "tx.queued" not in v or key in seen:  # a group's members share one sender
+            continue
+        seen.add(key)
+        lost, longest = v.get("tx.overflow", 0.0), v.get("tx.put_max_ns", 0.0)
+        if lost:
+            out.append(f"{name}: {lost:.0f} messages dropped, the session's send queue full "
+                       "(a rig process it blocks for, the recorder or the emulated hardware, "
+                       "stopped reading)")
+        if longest > PUT_WARN_NS:
+            out.append(f"{name}: a Zenoh put waited {longest / 1e6:.0f} ms in the sender "
+                       "thread (a slow subscriber the rig blocks for); the loop went on, the "
+                       "messages behind it reached the recorder that much later")
+    return out
+
+
+def _controller_lines(metrics: Mapping[str, Any]) -> list[str]:
+    """What the swapped controller got from the OS (``controller_scheduling``), when it
+    waited for a CPU a noticeable share of the run."""
+    c = metrics.get("controller_scheduling")
+    if not isinstance(c, Mapping):
+        return []
+    rq, cpu, span = (float(c.get(k, 0.0)) for k in ("runqueue_s", "cpu_s", "span_s"))
+    if span <= 0 or rq < 0.1 * span:
+        return []
+    return [f"controller: the swapped controller waited {rq:.1f} s of the {span:g} s run for a "
+            f"CPU (it ran {cpu:.1f} s), so it answered late or not at all; with FORCEHIL_RT=1 "
+            "the rig's processes run first: start it under the controller's priority, "
+            "`chrt -f 40 CMD`, or on a machine with a free core (docs/runtimes.md)"]
 
 
 def _cause(c: Mapping[str, Any]) -> str:
