@@ -101,8 +101,8 @@ def start_command(cmd: str, env: Mapping[str, str], log: IO[Any] | int
     raise AssertionError("unreachable")
 
 
-def _group_members(pgid: int) -> Iterator[str]:
-    """The state letter of each process of group ``pgid`` (from /proc)."""
+def _group_processes(pgid: int) -> Iterator[tuple[str, str]]:
+    """(pid, state letter) of each process of group ``pgid`` (from /proc)."""
     for entry in os.scandir("/proc"):
         if not entry.name.isdigit():
             continue
@@ -114,7 +114,13 @@ def _group_members(pgid: int) -> Iterator[str]:
         # pid (comm) state ppid pgrp ...: comm may hold spaces and parentheses.
         fields = stat[stat.rfind(")") + 2:].split()
         if len(fields) >= 3 and fields[2] == str(pgid):
-            yield fields[0]
+            yield entry.name, fields[0]
+
+
+def _group_members(pgid: int) -> Iterator[str]:
+    """The state letter of each process of group ``pgid``."""
+    for _pid, state in _group_processes(pgid):
+        yield state
 
 
 def group_schedstat(pgid: int) -> tuple[int, int] | None:
@@ -122,17 +128,10 @@ def group_schedstat(pgid: int) -> tuple[int, int] | None:
     ``pgid`` (``/proc/<pid>/task/<tid>/schedstat``); None when none is found."""
     cpu = runq = 0
     found = False
-    for entry in os.scandir("/proc"):
-        if not entry.name.isdigit():
-            continue
+    for pid, _state in _group_processes(pgid):
         try:
-            with open(f"/proc/{entry.name}/stat", "rb") as f:
-                stat = f.read().decode(errors="replace")
-            fields = stat[stat.rfind(")") + 2:].split()
-            if len(fields) < 3 or fields[2] != str(pgid):
-                continue
-            for tid in os.listdir(f"/proc/{entry.name}/task"):
-                with open(f"/proc/{entry.name}/task/{tid}/schedstat", encoding="ascii") as f:
+            for tid in os.listdir(f"/proc/{pid}/task"):
+                with open(f"/proc/{pid}/task/{tid}/schedstat", encoding="ascii") as f:
                     a, b, _ = f.read().split()
                 cpu, runq, found = cpu + int(a), runq + int(b), True
         except (OSError, ValueError):
