@@ -119,6 +119,7 @@ def test_realtime_cause_lines_name_a_held_put_lost_messages_and_a_starved_contro
     assert len(lines) == 2, lines  # the shared sender named once
     assert "put waited 5000 ms in the sender thread" in lines[0]
     assert "waited 24.7 s of the 30 s run for a CPU" in lines[1] and "chrt -f 40" in lines[1]
+    assert "(not set)" in lines[1]
     m["services"] = {"plant": {"values": {**tx, "tx.overflow": 12.0, "tx.put_max_ns": 0.0}}}
     m["controller_scheduling"] = {"cpu_s": 1.0, "runqueue_s": 0.5, "span_s": 30.0}
     assert realtime_cause_lines(m) == [

@@ -61,6 +61,7 @@ from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S, HostOptions
 from services.runtime.local_host import LocalHost, local_hosts
 from services.runtime.lockstep import ClockMaster, LockstepSummary
 from services.runtime.participants import InProcessParticipant, LockstepError, spec_of
+from services.runtime.rtpolicy import apply_to_process, policy_for
 from services.runtime.zenoh_session import (
     ENV_BLOCK_ZIDS,
     ENV_ZID,
@@ -189,6 +190,8 @@ class _Rig:
         self.shared = runtime == "realtime" and shared
         #: realtime: the bare loop's lateness beside the run (machine_probe), if measured
         self.machine: dict[str, Any] | None = None
+        #: realtime, swapped controller: the scheduling it was given, in words
+        self.controller_policy: str | None = None
         #: realtime, swapped controller: its CPU and run-queue time during the run (s)
         self.controller_sched: dict[str, float] | None = None
         self.progress = progress
@@ -238,7 +241,14 @@ class _Rig:
                                  self.topo.connect, self.topo.listen_for(), self.net.cfg_file,
                                  self.out / "scenario.resolved.yaml")
             try:
-                spawn("controller", self.controller_cmd, self.logs, env, self.procs)
+                ctl = spawn("controller", self.controller_cmd, self.logs, env, self.procs)
+                if self.runtime == "realtime":
+                    # The built-in controller's policy (SCHED_FIFO 40 with FORCEHIL_RT=1 or
+                    # more than 2 CPUs): at the default priority, below the rig's FIFO
+                    # processes, a swapped controller answered 15-200 of 1200 samples in
+                    # 60 s (docs/BENCHMARKS.md, session 8); at FIFO 40, all of them.
+                    self.controller_policy = apply_to_process(ctl.popen.pid,
+                                                              policy_for("controller"))
                 if self.ros2_cmd is not None:
                     spawn(NODE_PROCESS, self.ros2_cmd, self.logs, env, self.procs)
             except OSError as exc:
@@ -517,7 +527,8 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
         **({"ros2_controller_cmd": ros2_cmd} if ros2_cmd is not None else {}),
         "recording_complete": failure is None,
         **({"machine_probe": rig.machine} if rig.machine is not None else {}),
-        **({"controller_scheduling": rig.controller_sched}
+        **({"controller_scheduling": {**rig.controller_sched,
+                                      "policy": rig.controller_policy or "not set"}}
            if rig.controller_sched is not None else {}),
     })
     if failure:

@@ -185,10 +185,12 @@ def _controller_lines(metrics: Mapping[str, Any]) -> list[str]:
     rq, cpu, span = (float(c.get(k, 0.0)) for k in ("runqueue_s", "cpu_s", "span_s"))
     if span <= 0 or rq < 0.1 * span:
         return []
-    return [f"controller: the swapped controller waited {rq:.1f} s of the {span:g} s run for a "
-            f"CPU (it ran {cpu:.1f} s), so it answered late or not at all; with FORCEHIL_RT=1 "
-            "the rig's processes run first: start it under the controller's priority, "
-            "`chrt -f 40 CMD`, or on a machine with a free core (docs/runtimes.md)"]
+    policy = str(c.get("policy", "not set"))
+    return [f"controller: the swapped controller ({policy}) waited {rq:.1f} s of the {span:g} s "
+            f"run for a CPU (it ran {cpu:.1f} s), so it answered late or not at all; under "
+            "FORCEHIL_RT=1 the rig's processes run first: it needs SCHED_FIFO (the launcher "
+            "asks for priority 40, which needs CAP_SYS_NICE; or `chrt -f 40 CMD`) or a "
+            "machine with a free core (docs/runtimes.md)"]
 
 
 def _cause(c: Mapping[str, Any]) -> str:

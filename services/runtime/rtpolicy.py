@@ -25,6 +25,7 @@ __all__ = [
     "MIN_CPUS_FOR_FIFO",
     "RealtimePolicy",
     "apply_policy",
+    "apply_to_process",
     "policy_for",
 ]
 
@@ -112,3 +113,22 @@ def apply_policy(policy: RealtimePolicy) -> str:
         except (PermissionError, OSError, AttributeError) as exc:
             got.append(f"all CPUs (affinity refused: {exc})")
     return "realtime policy: " + (", ".join(got) if got else "none asked (FORCEHIL_NO_RT)")
+
+
+def apply_to_process(pid: int, policy: RealtimePolicy) -> str:
+    """SCHED_FIFO at ``policy.priority`` for every thread of process ``pid`` that exists now
+    (threads it creates later inherit it from their creator): for a swapped controller,
+    which the launcher starts and cannot ask to call :func:`apply_policy` itself. One line
+    saying what was granted; never raises for a refusal."""
+    if policy.priority is None:
+        return "default scheduler (no SCHED_FIFO asked for)"
+    try:
+        tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    except OSError as exc:
+        return f"default scheduler (process {pid} not found: {exc})"
+    try:
+        for tid in tids:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(policy.priority))
+    except (PermissionError, OSError, AttributeError) as exc:
+        return f"default scheduler (SCHED_FIFO refused: {exc})"
+    return f"SCHED_FIFO {policy.priority}"

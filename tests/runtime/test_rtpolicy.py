@@ -48,3 +48,21 @@ def test_what_is_said_is_what_was_granted() -> None:
     assert ("CPUs [0]" in r["line"]) == (r["cpus"] == [0]), r
     if not r["fifo"]:
         assert "refused" in r["line"], r
+
+
+def test_a_started_process_gets_the_policy_or_says_why_not() -> None:
+    from services.runtime.rtpolicy import apply_to_process
+
+    assert apply_to_process(os.getpid(), RealtimePolicy()).startswith("default scheduler")
+    child = subprocess.Popen([sys.executable, "-c", "import sys; sys.stdin.read()"],
+                             stdin=subprocess.PIPE)
+    try:
+        said = apply_to_process(child.pid, RealtimePolicy(priority=10))
+        got = os.sched_getscheduler(child.pid)
+        # Granted (CAP_SYS_NICE) or refused, the line says which, and it is the truth.
+        assert (said == "SCHED_FIFO 10") == (got == os.SCHED_FIFO), (said, got)
+        assert said == "SCHED_FIFO 10" or "refused" in said
+    finally:
+        child.communicate(b"", timeout=30)
+    assert apply_to_process(child.pid, RealtimePolicy(priority=10)).startswith(
+        "default scheduler (process")
