@@ -44,7 +44,7 @@ from services.runtime.looptrace import (
     read_steal_ns,
     warm_up,
 )
-from services.runtime.realtime_tx import PutSender, QueuedPublisher, gil_switch_interval
+from services.runtime.realtime_tx import PutSender, QueuedPublisher
 from services.runtime.zenoh_session import LivelinessWatcher, rig_block_zids
 
 __all__ = ["SPIN_NS", "START_T0_KEY", "START_UNTIL_KEY", "RealtimeHost", "wait_until_due"]
@@ -111,6 +111,9 @@ class RealtimeHost(ServiceHost):
         #: the session's puts, off the loop (a group's members share the group's)
         self.tx = PutSender(name=f"forcehil-tx-{core.name}")
         self._qpubs: dict[tuple[Topic, str], QueuedPublisher] = {}
+        #: topics whose puts may wait until the loop next sleeps (no hand-over): a
+        #: hand-over costs two thread switches, ~0.1 ms a step at 1 kHz (measured)
+        self.hand_over_skip: frozenset[Topic] = frozenset()
         warm_up()  # here, before any t0 is set: it takes a while the first time
         #: where the loop's time goes (a group's members share the group's)
         self.trace = LoopTrace()
@@ -158,6 +161,9 @@ class RealtimeHost(ServiceHost):
             tr.switch(PUT)
             self._pub(ob.topic, ob.suffix).put(data)
             tr.switch(ENCODE)
+        if any(ob.topic not in self.hand_over_skip for ob in outs):
+            tr.switch(PUT)
+            self.tx.hand_over()  # the puts now (bounded), not after the rest of the instant
         tr.switch(back)
 
     def _on_input(self, topic: Topic) -> Callable[[zenoh.Sample], None]:
@@ -230,8 +236,7 @@ class RealtimeHost(ServiceHost):
 
     def _main(self, watcher: LivelinessWatcher) -> None:
         try:
-            with gil_switch_interval():
-                self._run_realtime()
+            self._run_realtime()
         finally:
             self.trace.stop()
         if self.opt.stats:  # the final figures, whatever the interval

@@ -45,7 +45,7 @@ from services.runtime.looptrace import (
     LoopTrace,
 )
 from services.runtime.realtime import FLUSH_TIMEOUT_S, RealtimeHost, wait_until_due
-from services.runtime.realtime_tx import PutSender, gil_switch_interval
+from services.runtime.realtime_tx import PutSender
 from services.runtime.schedule import (
     Delivery,
     Instant,
@@ -74,6 +74,9 @@ class _Member(RealtimeHost):
         self.inbox = group.inbox  # the zenoh callbacks wake the group's one loop
         self.trace = group.trace  # one thread: one loop's phases for every member
         self.tx = group.tx  # one session: one sender, so publish order is kept
+        # The 1 kHz truth goes only to the recorder from here (the cores here get it in
+        # memory): it leaves when the loop next sleeps, without a hand-over per step.
+        self.hand_over_skip = frozenset({Topic.TRUTH})
         self._trace_at_fire = self._win_trace = self.trace.snapshot()
         #: inputs that only processes elsewhere produce: subscribed on Zenoh
         self.subscribe: list[Topic] = []
@@ -284,8 +287,7 @@ class RealtimeGroup:
                 for m in self.members:
                     stack.enter_context(announce(s, rig, m.name))
                 try:
-                    with gil_switch_interval():
-                        self._loop()
+                    self._loop()
                 finally:
                     self.trace.stop()
                 if self.opt.stats:  # the final figures, whatever the interval

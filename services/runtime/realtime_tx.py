@@ -19,48 +19,34 @@ output, against the 5 s after which Zenoh gives up on a blocked transport);
 overflow is counted, never silent: ``tx.overflow`` in every ``ServiceStats``,
 which the run's warnings name. ServiceStats and events themselves are always
 queued (``always=True``), so the count reaches the recording.
+
+After queueing, the loop calls :meth:`PutSender.hand_over`: it waits (the GIL
+released) until the thread has made those puts, at most 0.5 ms and not at all
+while a put is held. So messages leave when the loop's own puts used to, not when
+the loop next sleeps (after the rest of the instant's work: measured 2-5 ms later
+at p99 at the recorder), and a busy loop still lets the thread and Zenoh's
+callbacks have the GIL, as its own puts did (without it, a loop behind its
+deadlines gave the GIL away only every 5 ms, CPython's switch interval: the
+plant's sender fell 4 s behind in tests/robustness/test_fuzz.py's flood).
 """
 
 from __future__ import annotations
 
-import contextlib
-import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Iterator
 from typing import Any
 
-__all__ = ["DEFAULT_CAPACITY", "GIL_SWITCH_S", "PutSender", "QueuedPublisher",
-           "gil_switch_interval"]
+__all__ = ["DEFAULT_CAPACITY", "HAND_OVER_NS", "PutSender", "QueuedPublisher"]
 
 #: Messages a session may hold unsent before new data is dropped (and counted). A UR5
 #: rig publishes ~1.3 k messages/s, a 1 kHz Xmate7Pro one ~3.5 k: 64 k is 18-50 s.
 DEFAULT_CAPACITY = 65_536
+#: :meth:`PutSender.hand_over` waits at most this long for the thread (ns).
+HAND_OVER_NS = 500_000
 #: A single put longer than this counts as blocked (``tx.blocked``): congestion
 #: control held it (a batched put without congestion costs ~5-60 µs).
 BLOCKED_NS = 1_000_000
-
-
-#: The GIL switch interval while a realtime loop runs (CPython's default: 5 ms). A
-#: thread that wants the GIL gets it after at most this long. Every zenoh-python put
-#: releases the GIL, so the sender thread needs it back once per message; with the
-#: loop busy (behind its deadlines: it never sleeps) that took up to 5 ms per put,
-#: ~200 puts and ~200 Zenoh callbacks a second (measured in tests/robustness/
-#: test_fuzz.py's flood: the plant's sender fell 4 s behind and its inputs arrived
-#: too late to count). The loop's own puts used to be its yield points.
-GIL_SWITCH_S = 0.0002
-
-
-@contextlib.contextmanager
-def gil_switch_interval(seconds: float = GIL_SWITCH_S) -> Iterator[None]:
-    """``sys.setswitchinterval(seconds)`` for the block (a realtime loop), then back."""
-    old = sys.getswitchinterval()
-    sys.setswitchinterval(seconds)
-    try:
-        yield
-    finally:
-        sys.setswitchinterval(old)
 
 
 class PutSender:
@@ -80,6 +66,8 @@ class PutSender:
         self._thread: threading.Thread | None = None
         self._sleeping = False
         self._closed = False
+        #: CLOCK_MONOTONIC ns when the thread's current put began (0: none in progress)
+        self._put_t = 0
         #: messages queued, sent, and dropped because the queue was full
         self.queued = 0
         self.sent = 0
@@ -114,6 +102,28 @@ class PutSender:
             elif self._sleeping:
                 self._cond.notify()
         return True
+
+    def hand_over(self, bound_ns: int = HAND_OVER_NS) -> None:
+        """(The loop, after it queued messages.) Let the thread make the puts now, as the
+        loop's own puts used to be made, by waiting (GIL released) until it has handed the
+        queue to Zenoh: at most ``bound_ns``, and not at all while a put is held (started
+        more than ``bound_ns`` ago: congestion), so a put still never holds the loop.
+        Without this the thread got the GIL only when the loop next slept, after the rest
+        of the instant's work: messages left later than the loop's own puts had."""
+        t = time.monotonic_ns()
+        deadline = t + bound_ns
+        with self._cond:
+            while self.queued != self.sent and self.error is None:
+                p = self._put_t
+                if p and t - p > bound_ns:
+                    return  # held by congestion: the loop goes on
+                if self._sleeping:
+                    self._cond.notify()
+                left = deadline - t
+                if left <= 0:
+                    return
+                self._cond.wait(left / 1e9)
+                t = time.monotonic_ns()
 
     def pending(self) -> int:
         """Messages queued and not yet handed to Zenoh (including a batch in progress)."""
@@ -166,12 +176,13 @@ class PutSender:
             longest = 0
             blocked = blocked_ns = 0
             for pub, data in batch:
-                t = time.monotonic_ns()
+                t = self._put_t = time.monotonic_ns()
                 try:
                     pub.put(data)
                 except Exception as exc:  # the session closed under us: say so, go on
                     if self.error is None:
                         self.error = f"{type(exc).__name__}: {exc}"
+                self._put_t = 0
                 d = time.monotonic_ns() - t
                 if d > longest:
                     longest = d

@@ -101,6 +101,29 @@ def test_a_blocked_put_never_blocks_the_caller_and_overflow_is_counted() -> None
     assert f["tx.put_max_ns"] >= 0.2e9 and f["tx.blocked"] >= 1.0
 
 
+def test_hand_over_lets_the_thread_put_now_and_never_waits_on_a_held_put() -> None:
+    tx = PutSender(capacity=100)
+    got: list[bytes] = []
+
+    class Rec:
+        def put(self, data: bytes) -> None:
+            got.append(data)
+
+    for i in range(20):
+        tx.put(Rec(), b"%d" % i)
+    tx.hand_over(bound_ns=10 * 10**9)  # wide: the thread had all the time it needed
+    assert tx.pending() == 0 and len(got) == 20
+    gate = _Gate()
+    tx.put(gate, b"held")
+    assert gate.entered.wait(10.0)
+    tx.put(Rec(), b"behind")
+    t = time.monotonic()
+    tx.hand_over(bound_ns=1_000_000)  # the put in progress is held: back at once
+    assert time.monotonic() - t < 5.0 and tx.pending() == 2
+    gate.open.set()
+    assert tx.close(10.0) and got[-1] == b"behind"
+
+
 class _Flood(ServiceCore):
     """A 1 ms timer that publishes one GroundTruth and ``events`` 4 KB events per tick,
     noting the wall time of every timer."""
