@@ -51,6 +51,8 @@ __all__ = ["SPIN_NS", "START_T0_KEY", "START_UNTIL_KEY", "RealtimeHost", "wait_u
 
 #: sleep until this long before a deadline, then spin (notes/zenoh.md)
 SPIN_NS = 200_000
+#: queued messages beyond which a publish hands over whatever its topics
+HAND_OVER_BACKLOG = 8
 #: at the end, how long the session's sender may take to hand its queue to Zenoh (s):
 #: more than Zenoh's 5 s ``wait_before_close`` on a blocked transport
 FLUSH_TIMEOUT_S = 10.0
@@ -111,8 +113,10 @@ class RealtimeHost(ServiceHost):
         #: the session's puts, off the loop (a group's members share the group's)
         self.tx = PutSender(name=f"forcehil-tx-{core.name}")
         self._qpubs: dict[tuple[Topic, str], QueuedPublisher] = {}
-        #: topics whose puts may wait until the loop next sleeps (no hand-over): a
-        #: hand-over costs two thread switches, ~0.1 ms a step at 1 kHz (measured)
+        #: topics whose puts may wait until the loop next sleeps, or until
+        #: HAND_OVER_BACKLOG are queued (a loop behind its deadlines never sleeps: the
+        #: backlog then held every later message 2.4 s at p99, measured): a hand-over
+        #: costs two thread switches, ~0.1 ms a step at 1 kHz (measured)
         self.hand_over_skip: frozenset[Topic] = frozenset()
         warm_up()  # here, before any t0 is set: it takes a while the first time
         #: where the loop's time goes (a group's members share the group's)
@@ -161,7 +165,8 @@ class RealtimeHost(ServiceHost):
             tr.switch(PUT)
             self._pub(ob.topic, ob.suffix).put(data)
             tr.switch(ENCODE)
-        if any(ob.topic not in self.hand_over_skip for ob in outs):
+        if self.tx.pending() > HAND_OVER_BACKLOG or any(
+                ob.topic not in self.hand_over_skip for ob in outs):
             tr.switch(PUT)
             self.tx.hand_over()  # the puts now (bounded), not after the rest of the instant
         tr.switch(back)
