@@ -37,7 +37,13 @@ from services.assembly import build_core
 from services.config.scenario import Scenario
 from services.controller.core import ControllerCore
 from services.core import EMULATOR_CORES, EMULATOR_PROCESS
-from services.launch.children import ServiceProcess, group_alive, spawn, stop_all
+from services.launch.children import (
+    ServiceProcess,
+    group_alive,
+    group_schedstat,
+    spawn,
+    stop_all,
+)
 from services.launch.control import (
     publish_start,
     publish_stop,
@@ -55,11 +61,15 @@ from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S, HostOptions
 from services.runtime.local_host import LocalHost, local_hosts
 from services.runtime.lockstep import ClockMaster, LockstepSummary
 from services.runtime.participants import InProcessParticipant, LockstepError, spec_of
+from services.runtime.rtpolicy import apply_to_process, policy_for
 from services.runtime.zenoh_session import (
+    ENV_BLOCK_ZIDS,
+    ENV_ZID,
     LivelinessWatcher,
     ZenohOptions,
     any_port_endpoint,
     free_tcp_endpoint,
+    new_zid,
     open_session,
 )
 
@@ -185,10 +195,23 @@ class _Rig:
         self.shared = runtime == "realtime" and shared
         #: realtime: the bare loop's lateness beside the run (machine_probe), if measured
         self.machine: dict[str, Any] | None = None
+        #: realtime, swapped controller: the scheduling it was given, in words
+        self.controller_policy: str | None = None
+        #: realtime, swapped controller: its CPU and run-queue time during the run (s)
+        self.controller_sched: dict[str, float] | None = None
         self.progress = progress
         self.procs: list[ServiceProcess] = []
         self.logs = out / "logs"
-        self.env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        self.env = {k: v for k, v in os.environ.items() if k not in (ENV_ZID, ENV_BLOCK_ZIDS)}
+        self.env["PYTHONUNBUFFERED"] = "1"
+        #: realtime, default topology: a Zenoh id per rig process (the recorder and the
+        #: emulated hardware); puts toward them block, toward others (a controller) drop
+        #: (zenoh_session.rig_qos). Not with the user's own topology: through a router
+        #: the egress face is the router's, not the recorder's.
+        self.zids: dict[str, str] = {}
+        if runtime == "realtime" and not (net.connect or net.mode in ("client", "router")):
+            rig_procs = ["recorder", *([EMULATOR_PROCESS] if self.shared else EMULATOR_CORES)]
+            self.zids = {n: new_zid() for n in rig_procs}
         # the children the launcher starts from this build (not the user's controller)
         self.names = ([] if self.hosted else list(EMULATOR_CORES)) + \
             ([] if self.external else ["controller"])
@@ -200,7 +223,12 @@ class _Rig:
         cmd = child_command(name, self.out / "scenario.resolved.yaml", self.runtime, self.s.rig,
                             self.topo.listen_for(), list(self.topo.connect),
                             self.topo.child_mode, **kw)
-        spawn(name, cmd, self.logs, role_env(self.env, self.net.cfg_file, name), self.procs)
+        env = role_env(self.env, self.net.cfg_file, name)
+        if self.zids:
+            if name in self.zids:
+                env[ENV_ZID] = self.zids[name]
+            env[ENV_BLOCK_ZIDS] = ",".join(z for n, z in self.zids.items() if n != name)
+        spawn(name, cmd, self.logs, env, self.procs)
 
     def start_children(self) -> None:
         self.logs.mkdir(parents=True, exist_ok=True)
@@ -218,7 +246,14 @@ class _Rig:
                                  self.topo.connect, self.topo.listen_for(), self.net.cfg_file,
                                  self.out / "scenario.resolved.yaml")
             try:
-                spawn("controller", self.controller_cmd, self.logs, env, self.procs)
+                ctl = spawn("controller", self.controller_cmd, self.logs, env, self.procs)
+                if self.runtime == "realtime":
+                    # The built-in controller's policy (SCHED_FIFO 40 with FORCEHIL_RT=1 or
+                    # more than 2 CPUs): at the default priority, below the rig's FIFO
+                    # processes, a swapped controller answered 15-200 of 1200 samples in
+                    # 60 s (docs/BENCHMARKS.md, session 8); at FIFO 40, all of them.
+                    self.controller_policy = apply_to_process(ctl.popen.pid,
+                                                              policy_for("controller"))
                 if self.ros2_cmd is not None:
                     spawn(NODE_PROCESS, self.ros2_cmd, self.logs, env, self.procs)
             except OSError as exc:
@@ -385,6 +420,9 @@ class _Rig:
         self.recorder_sees([n for n in names if n != "recorder"])
         # What the machine allows meanwhile, measured beside the rig (the run's warnings).
         probe = machine_probe.start_beside(self.s.duration_s)
+        ctl = next((p for p in self.procs if p.name == "controller"), None) \
+            if self.external else None
+        ctl0 = group_schedstat(ctl.popen.pid) if ctl is not None else None
         t0 = publish_start(self.session, self.s)
         end = t0 + self.s.duration_ns
         death: str | None = None
@@ -399,6 +437,12 @@ class _Rig:
             lost = [n for n in names if n not in self.watcher.alive()]
             if death is None and lost and time.monotonic_ns() < end - 200_000_000:
                 death = f"service {', '.join(lost)} died during the run"
+        if ctl is not None and ctl0 is not None:
+            ctl1 = group_schedstat(ctl.popen.pid)
+            if ctl1 is not None:  # what the swapped controller got from the OS meanwhile
+                self.controller_sched = {
+                    "cpu_s": (ctl1[0] - ctl0[0]) / 1e9, "runqueue_s": (ctl1[1] - ctl0[1]) / 1e9,
+                    "span_s": self.s.duration_s}
         result = machine_probe.collect(probe)
         self.machine = asdict(result) if result is not None else None
         if death is not None:
@@ -503,6 +547,9 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
         **({"ros2_controller_cmd": ros2_cmd} if ros2_cmd is not None else {}),
         "recording_complete": failure is None,
         **({"machine_probe": rig.machine} if rig.machine is not None else {}),
+        **({"controller_scheduling": {**rig.controller_sched,
+                                      "policy": rig.controller_policy or "not set"}}
+           if rig.controller_sched is not None else {}),
     })
     if failure:
         raise RunFailed(failure)
