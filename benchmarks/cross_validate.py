@@ -38,15 +38,20 @@ PLANTS = ("pybullet", "mujoco")
 
 def run_case(name: str, plant: str) -> dict[str, Any]:
     """One paper case in-process on ``plant``: its metrics."""
+    from services.apps.suite.criterion import decided_rule
     from services.launch import run_scenario
 
     s = load_scenario(name, [f"plant={plant}"])
     with tempfile.TemporaryDirectory() as d:
-        m = run_scenario(s, "inprocess", Path(d), quiet=True)
+        # As `forcehil paper` runs a case: an unstable one ends when that is certain.
+        m = run_scenario(s, "inprocess", Path(d), quiet=True,
+                         decided=decided_rule(s.desired_force_N))
     ref = s.reference
     return {"name": name, "plant": plant, "mean": m.get("mean_force_N"),
             "std": m.get("std_force_N"), "peak": m.get("peak_force_N"),
-            "max": m.get("max_force_N"), "rtf": m.get("rtf"),
+            "max": m.get("max_force_N"), "rtf": m.get("rtf"), "wall_s": m.get("wall_s"),
+            "stopped_early_at_s": m.get("stopped_early_at_s"),
+            "stopped_early_why": m.get("stopped_early_why"),
             "paper": (ref.mean_N, ref.std_N, ref.max_N) if ref else (None, None, None)}
 
 

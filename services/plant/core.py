@@ -199,29 +199,37 @@ class PlantCore(ServiceCore):
         # `now_ns`, each with the newest target due by its tick, and publishes the
         # truth of the last. Nobody observes the plant in between, so a lockstep
         # master need not visit those instants for it.
+        if self._t0 is None:
+            raise RuntimeError("PlantCore.start has not been called")
         out: list[Outbound] = []
+        plant, t0, periods = self.plant, self._t0, self._periods
+        trace = self._trace
         for _ in range(MAX_TRACE_STEPS + 1):
-            if self.sim_ns >= now_ns:
+            tick = t0 + plant.sim_ns
+            if tick >= now_ns:
                 break
-            self._step_once()
-            t = self.sim_ns
-            if self._periods is None or any(t % p == 0 for p in self._periods):
+            self._step_once(tick)
+            t = t0 + plant.sim_ns
+            if periods is None or any(t % p == 0 for p in periods):
                 out.append(self._truth_out(now_ns))
             else:
-                wrench, at_pos, at_eff = self.plant.step_trace()
-                self._trace.extend(wrench)
+                wrench, at_pos, at_eff = plant.step_trace()
+                trace.extend(wrench)
                 self._pos_hits = _or(self._pos_hits, at_pos)
                 self._eff_hits = _or(self._eff_hits, at_eff)
         return out
 
-    def _step_once(self) -> None:
-        tick = self.sim_ns
+    def _step_once(self, tick: int | None = None) -> None:
+        """One physics step from ``tick`` (default: now) with the newest target due by it."""
+        if tick is None:
+            tick = self.sim_ns
         # The newest target due by this tick wins; older due ones are superseded.
-        due = bisect.bisect_right(self._pending, tick, key=lambda e: e[0])
-        if due:
-            self.plant.set_joint_velocity_targets(np.array(self._pending[due - 1][2]))
+        pending = self._pending
+        if pending and pending[0][0] <= tick:
+            due = bisect.bisect_right(pending, tick, key=lambda e: e[0])
+            self.plant.set_joint_velocity_targets(np.array(pending[due - 1][2]))
             self.applied_targets += 1
-            del self._pending[:due]
+            del pending[:due]
         self.plant.step()
 
     def next_wakeup_ns(self) -> int | None:

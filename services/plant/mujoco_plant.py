@@ -62,6 +62,7 @@ POSITION_LIMIT_TOL = 1e-4
 EFFORT_LIMIT_FRACTION = 0.999
 
 Wrench = tuple[float, float, float, float, float, float]
+_ZERO3 = (0.0, 0.0, 0.0)
 
 # Offsets in sensordata after the 2 n joint values (q, qdot): the
 # frame sensors in the order _compile adds them.
@@ -92,6 +93,13 @@ class MuJoCoPlant(ArmPlant):
     of ``config`` it uses the step, the start placement, the tool axis, gravity, the
     drive gains and the vibration (``solver_iterations`` is PyBullet's).
     """
+
+    #: The last state's sensordata, as a list (one read a step).
+    _s: list[float]
+    _truth: PlantTruth | None
+    #: The penalty contact of that state: force on the tool, and its point.
+    _f_contact: tuple[float, float, float]
+    _p_contact: tuple[float, float, float]
 
     def __init__(
         self,
@@ -192,8 +200,15 @@ class MuJoCoPlant(ArmPlant):
         self._r_tip = float(self.robot.tip_radius_m)
         self._kp = self.config.position_gain / self._dt
         self._kd = self.config.velocity_gain
+        self._kp_dv, self._kd_dv = self._kp * (1.0 / self._dt), self._kd * (1.0 / self._dt)
         self._ext = np.zeros(self.model.nv)
         self._mdv = np.zeros(self.model.nv)
+        self._dv_arr = np.zeros(self.model.nv)
+        d = self.data
+        # MjData's arrays live as long as it does: views taken once, not per step.
+        self._qfrc_applied, self._qfrc_bias = d.qfrc_applied, d.qfrc_bias
+        self._qfrc_passive, self._sensordata = d.qfrc_passive, d.sensordata
+        self._o_tip, self._o_tcp, self._o_sensor = 2 * n + _TIP, 2 * n + _TCP, 2 * n + _SENSOR
         self._effort_list: list[float] = self.effort_limit.tolist()
         self._reach_m = self._reach()
         self._no_flags: tuple[bool, ...] = (False,) * self._n
@@ -267,73 +282,78 @@ class MuJoCoPlant(ArmPlant):
         self._after_step()
 
     def step(self) -> None:
+        # The per-step Python, written for its cost (the arithmetic is the same, in the
+        # same order, as the readable form in the comments): cached array views, a
+        # preallocated v* array, the contact and the external-force bound inline.
         n, s, dt = self._n, self._s, self._dt
-        kp, kd = self._kp * (1.0 / dt), self._kd * (1.0 / dt)  # over dt once more: dv
+        kp, kd = self._kp_dv, self._kd_dv  # over dt once more: dv
         # The reference integrates the command and stops at the joint limits, as in
         # the PyBullet plant; v* is its motor's velocity target (module docstring),
-        # and dv = (v* - v) / dt.
+        # and dv = (v* - v) / dt. (Every list here has n entries: zip's strict check is skipped.)
         q, v = s[:n], s[n: 2 * n]
         cmd = self._qdot_cmd
-        refs = [r0 + c * dt for r0, c in zip(self._q_ref, cmd, strict=True)]
+        refs = [r0 + c * dt for r0, c in zip(self._q_ref, cmd, strict=False)]
         if (all(map(operator.ge, refs, self._lower_list))
                 and all(map(operator.le, refs, self._upper_list))):
             hits: list[bool] | tuple[bool, ...] = self._no_flags
-            dv = [kp * (r - qi) + kd * (c - vi)
-                  for r, qi, c, vi in zip(refs, q, cmd, v, strict=True)]
+            dva = self._dv_arr
+            dva[:] = [kp * (r - qi) + kd * (c - vi)
+                      for r, qi, c, vi in zip(refs, q, cmd, v, strict=False)]
         else:
             clipped = [min(max(r, lo), hi) for r, lo, hi in zip(
                 refs, self._lower_list, self._upper_list, strict=True)]
             hits = [c != r for c, r in zip(clipped, refs, strict=True)]
             refs = clipped
-            dv = [kp * (r - qi) + kd * ((0.0 if h else c) - vi)
-                  for r, qi, c, vi, h in zip(refs, q, cmd, v, hits, strict=True)]
+            dva = self._dv_arr
+            dva[:] = [kp * (r - qi) + kd * ((0.0 if h else c) - vi)
+                      for r, qi, c, vi, h in zip(refs, q, cmd, v, hits, strict=True)]
         self._q_ref, self._limit_hit = refs, hits
         m, d = self.model, self.data
         # Unsaturated, the drive's torque plus the tool's external forces is
         # M (v* - v) / dt + bias - passive whatever those forces are: it goes straight
         # into qfrc_applied; the forces matter for the drive's own share (the effort
         # limit) only.
-        total = d.qfrc_applied
-        mujoco.mj_mulM(m, d, self._mdv, np.array(dv))
-        np.add(self._mdv, d.qfrc_bias, out=total)
+        total = self._qfrc_applied
+        mujoco.mj_mulM(m, d, self._mdv, dva)
+        np.add(self._mdv, self._qfrc_bias, out=total)
         if self._passive:
-            np.subtract(total, d.qfrc_passive, out=total)
+            np.subtract(total, self._qfrc_passive, out=total)
         tot = total.tolist()
-        f_ext = self._external_force_N()
+        # This step's vibration, and |contact force| + |vibration| (N).
+        fx, fy, fz = self._f_contact
+        f_ext = math.sqrt(fx * fx + fy * fy + fz * fz)
+        dist = self._disturbance
+        if dist.active:
+            fd = dist.next_force()
+            fdx, fdy, fdz = float(fd[0]), float(fd[1]), float(fd[2])
+            self._fd = (fdx, fdy, fdz)
+            f_ext = f_ext + math.sqrt(fdx * fdx + fdy * fdy + fdz * fdz)
+        else:
+            self._fd = _ZERO3  # |0| adds 0.0: the same sum
         tau: list[float] | None = tot
         ext = None
         if f_ext:
             # |J^T F|_i <= |F| * (distance of joint i from the point of application)
             # <= |F| * reach_i: far from the limits the drive's share need not be
             # computed (its flags are False, nothing is clipped).
-            if all(abs(x) + f_ext * r < e
-                   for x, r, e in zip(tot, self._reach_m, self._effort_flag, strict=True)):
+            if all(map(operator.lt, [abs(x) + f_ext * r for x, r in zip(
+                    tot, self._reach_m, strict=False)], self._effort_flag)):
                 tau = None
             else:
                 ext = self._external_forces()
                 tau = [a - b for a, b in zip(tot, ext, strict=True)]
-        lim = self._effort_list
-        if tau is not None and any(x > e or x < -e for x, e in zip(tau, lim, strict=True)):
-            tau = [min(max(x, -e), e) for x, e in zip(tau, lim, strict=True)]
-            total[:] = tau if ext is None else [a + b for a, b in zip(tau, ext, strict=True)]
+        if tau is not None:
+            lim = self._effort_list
+            if any(x > e or x < -e for x, e in zip(tau, lim, strict=True)):
+                tau = [min(max(x, -e), e) for x, e in zip(tau, lim, strict=True)]
+                total[:] = tau if ext is None else [a + b for a, b in zip(tau, ext, strict=True)]
         self._tau = tau
         mujoco.mj_step2(m, d)
         mujoco.mj_step1(m, d)  # positions, velocities and their sensors at t + dt
         self._k += 1
-        self._after_step()
-
-    def _external_force_N(self) -> float:
-        """Draw this step's vibration; |contact force| + |vibration| (N)."""
-        dist = self._disturbance
-        if dist.active:
-            fd = dist.next_force()
-            fdx, fdy, fdz = float(fd[0]), float(fd[1]), float(fd[2])
-        else:
-            fdx = fdy = fdz = 0.0
-        self._fd = (fdx, fdy, fdz)
-        fx, fy, fz = self._f_contact
-        return (math.sqrt(fx * fx + fy * fy + fz * fz)
-                + math.sqrt(fdx * fdx + fdy * fdy + fdz * fdz))
+        self._s = self._sensordata.tolist()
+        self._contact_of_state()
+        self._truth = None
 
     def _external_forces(self) -> list[float]:
         """J^T of the contact force (at its point) and the vibration (at the TCP) in
@@ -354,44 +374,71 @@ class MuJoCoPlant(ArmPlant):
         return result
 
     def _after_step(self) -> None:
-        self._s: list[float] = self.data.sensordata.tolist()
+        self._s = self._sensordata.tolist()
         self._contact_of_state()
-        self._truth: PlantTruth | None = None
+        self._truth = None
 
     def _contact_of_state(self) -> None:
         """The penalty contact force on the tool for the state in ``_s``."""
-        s, r = self._s, self._r_tip
-        o = self._n * 2
-        c = s[o + _TIP: o + _TIP + 3]
-        v, w = s[o + _TIP_V: o + _TIP_V + 3], s[o + _TIP_W: o + _TIP_W + 3]
+        s, r, o = self._s, self._r_tip, self._o_tip
+        cx, cy, cz = s[o: o + 3]
         if self._curved:
             k = self._centre_list
-            rel = (c[0] - k[0], c[1] - k[1], c[2] - k[2])
-            rho = math.sqrt(rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2])
-            nx, ny, nz = rel[0] / rho, rel[1] / rho, rel[2] / rho
+            rx, ry, rz = cx - k[0], cy - k[1], cz - k[2]
+            rho = math.sqrt(rx * rx + ry * ry + rz * rz)
+            nx, ny, nz = rx / rho, ry / rho, rz / rho
             depth = self._radius + r - rho
         else:
             nx, ny, nz = self._n_list
             p0 = self._cp_list
-            depth = r - (nx * (c[0] - p0[0]) + ny * (c[1] - p0[1]) + nz * (c[2] - p0[2]))
+            depth = r - (nx * (cx - p0[0]) + ny * (cy - p0[1]) + nz * (cz - p0[2]))
         self.penetration = depth if depth > 0.0 else 0.0
         self._touching = depth >= 0.0
         # The point of the sphere deepest in the surface, and its velocity.
-        self._p_contact = (c[0] - r * nx, c[1] - r * ny, c[2] - r * nz)
+        self._p_contact = (cx - r * nx, cy - r * ny, cz - r * nz)
         if depth <= 0.0:
-            self._f_contact = (0.0, 0.0, 0.0)
+            self._f_contact = _ZERO3
             return
-        wr = cross3(w, (-r * nx, -r * ny, -r * nz))
-        vp = (v[0] + wr[0], v[1] + wr[1], v[2] + wr[2])
-        vn = vp[0] * nx + vp[1] * ny + vp[2] * nz
+        vx, vy, vz, wx, wy, wz = s[o + 3: o + 9]  # _TIP_V, _TIP_W follow _TIP
+        # w x (-r n), as cross3 computes it
+        bx, by, bz = -r * nx, -r * ny, -r * nz
+        px = vx + (wy * bz - wz * by)
+        py = vy + (wz * bx - wx * bz)
+        pz = vz + (wx * by - wy * bx)
+        vn = px * nx + py * ny + pz * nz
         fn = self._k_e * depth - self._c_e * vn
         if fn <= 0.0:
-            self._f_contact = (0.0, 0.0, 0.0)
+            self._f_contact = _ZERO3
             return
-        vt = (vp[0] - vn * nx, vp[1] - vn * ny, vp[2] - vn * nz)
-        slip = math.sqrt(vt[0] * vt[0] + vt[1] * vt[1] + vt[2] * vt[2])
+        tx, ty, tz = px - vn * nx, py - vn * ny, pz - vn * nz
+        slip = math.sqrt(tx * tx + ty * ty + tz * tz)
         g = -self._mu * fn / (slip if slip > SLIP_EPS_M_S else SLIP_EPS_M_S)
-        self._f_contact = (fn * nx + g * vt[0], fn * ny + g * vt[1], fn * nz + g * vt[2])
+        self._f_contact = (fn * nx + g * tx, fn * ny + g * ty, fn * nz + g * tz)
+
+    def _sensor_wrench(self) -> Wrench:
+        """The sensor-frame wrench about the sensor origin of the contact plus the
+        vibration (every step's trace: the base-frame one only for the truth)."""
+        o = self._o_sensor
+        psx, psy, psz, xx, xy, xz, yx, yy, yz, zx, zy, zz = self._s[o: o + 12]
+        fcx, fcy, fcz = self._f_contact
+        fdx, fdy, fdz = self._fd
+        f0, f1, f2 = fcx + fdx, fcy + fdy, fcz + fdz
+        ptx, pty, ptz = self._s[self._o_tcp: self._o_tcp + 3]
+        px, py, pz = self._p_contact
+        # a = (p - ps) x F_c, b = (pt - ps) x F_d, as cross3 computes them
+        ax, ay, az = px - psx, py - psy, pz - psz
+        bx, by, bz = ptx - psx, pty - psy, ptz - psz
+        t0 = (ay * fcz - az * fcy) + (by * fdz - bz * fdy)
+        t1 = (az * fcx - ax * fcz) + (bz * fdx - bx * fdz)
+        t2 = (ax * fcy - ay * fcx) + (bx * fdy - by * fdx)
+        return (
+            xx * f0 + xy * f1 + xz * f2,
+            yx * f0 + yy * f1 + yz * f2,
+            zx * f0 + zy * f1 + zz * f2,
+            xx * t0 + xy * t1 + xz * t2,
+            yx * t0 + yy * t1 + yz * t2,
+            zx * t0 + zy * t1 + zz * t2,
+        )
 
     def _wrenches(self) -> tuple[Wrench, Wrench]:
         """(sensor-frame wrench about the sensor origin, base-frame wrench about the
@@ -399,24 +446,9 @@ class MuJoCoPlant(ArmPlant):
         s, o = self._s, self._n * 2
         fcx, fcy, fcz = self._f_contact
         fdx, fdy, fdz = self._fd
-        f = (fcx + fdx, fcy + fdy, fcz + fdz)
-        pt, ps, p = s[o + _TCP: o + _TCP + 3], s[o + _SENSOR: o + _SENSOR + 3], self._p_contact
-        a = cross3((p[0] - ps[0], p[1] - ps[1], p[2] - ps[2]), (fcx, fcy, fcz))
-        b = cross3((pt[0] - ps[0], pt[1] - ps[1], pt[2] - ps[2]), (fdx, fdy, fdz))
-        tau_s = (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+        pt, p = s[o + _TCP: o + _TCP + 3], self._p_contact
         tt = cross3((p[0] - pt[0], p[1] - pt[1], p[2] - pt[2]), (fcx, fcy, fcz))
-        x = s[o + _SENSOR_X: o + _SENSOR_X + 3]
-        y = s[o + _SENSOR_Y: o + _SENSOR_Y + 3]
-        z = s[o + _SENSOR_Z: o + _SENSOR_Z + 3]
-        w_sensor = (
-            x[0] * f[0] + x[1] * f[1] + x[2] * f[2],
-            y[0] * f[0] + y[1] * f[1] + y[2] * f[2],
-            z[0] * f[0] + z[1] * f[1] + z[2] * f[2],
-            x[0] * tau_s[0] + x[1] * tau_s[1] + x[2] * tau_s[2],
-            y[0] * tau_s[0] + y[1] * tau_s[1] + y[2] * tau_s[2],
-            z[0] * tau_s[0] + z[1] * tau_s[1] + z[2] * tau_s[2],
-        )
-        return w_sensor, (f[0], f[1], f[2], tt[0], tt[1], tt[2])
+        return self._sensor_wrench(), (fcx + fdx, fcy + fdy, fcz + fdz, tt[0], tt[1], tt[2])
 
     def _limit_flags(self) -> tuple[tuple[bool, ...], tuple[bool, ...]]:
         s, n = self._s, self._n
@@ -433,7 +465,7 @@ class MuJoCoPlant(ArmPlant):
 
     def step_trace(self) -> tuple[tuple[float, ...], tuple[bool, ...], tuple[bool, ...]]:
         at_pos, at_eff = self._limit_flags()
-        return self._wrenches()[0], at_pos, at_eff
+        return self._sensor_wrench(), at_pos, at_eff
 
     def tip_centre(self) -> np.ndarray:
         """Sphere-tip centre in the base frame."""
