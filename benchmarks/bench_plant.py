@@ -12,7 +12,8 @@ Then the MuJoCo plant against the PyBullet plant (``--engines``, the default whe
 mujoco is installed): the same UR5 scenario (flat, in contact, sliding), steps
 interleaved in blocks of 50 so both see the same machine load, medians and their
 ratio; and the in-process UR5 default (20 simulated s) with each plant, alternated
-twice, wall times and their ratio.
+twice: the run loop's rtf (the metrics' ``rtf``) and the whole run's wall time (with
+set-up, metrics and the force plot), medians and their ratios.
 
     .venv/bin/python benchmarks/bench_plant.py [--steps N] [--no-engines]
 """
@@ -103,21 +104,28 @@ def compare_engines(steps: int = 3000, block: int = 50) -> dict[str, float]:
 
 
 def compare_inprocess(duration_s: float = 20.0, rounds: int = 2) -> dict[str, float]:
-    """Median wall s of the in-process UR5 default with each plant, alternated."""
+    """The in-process UR5 default with each plant, alternated ``rounds`` times: median
+    wall s of the whole ``run_scenario`` (``<plant>``: set-up, the run, the recording's
+    metrics and plot) and median rtf of the run loop (``<plant>_rtf``: the metrics'
+    ``rtf``, simulated s over the loop's wall s, the issue's "in-process rtf")."""
     import tempfile
 
     from services.config.scenario import load_scenario
     from services.launch import run_scenario
 
     walls: dict[str, list[float]] = {"pybullet": [], "mujoco": []}
+    rtfs: dict[str, list[float]] = {"pybullet": [], "mujoco": []}
     for _ in range(rounds):
         for plant in walls:
             s = load_scenario("default", [f"plant={plant}"], duration_s=duration_s)
             with tempfile.TemporaryDirectory() as d:
                 t0 = time.perf_counter()
-                run_scenario(s, "inprocess", d, quiet=True)
+                m = run_scenario(s, "inprocess", d, quiet=True)
                 walls[plant].append(time.perf_counter() - t0)
-    return {k: statistics.median(v) for k, v in walls.items()}
+                rtfs[plant].append(float(m["rtf"]))
+    out = {k: statistics.median(v) for k, v in walls.items()}
+    out.update({f"{k}_rtf": statistics.median(v) for k, v in rtfs.items()})
+    return out
 
 
 def main() -> None:
@@ -137,9 +145,10 @@ def main() -> None:
     print(f"ur5 plant step, interleaved: PyBullet {pb:6.1f} us  MuJoCo {mj:6.1f} us  "
           f"MuJoCo/PyBullet {mj / pb:.3f} (target <= 0.2)")
     w = compare_inprocess()
-    print(f"ur5 default in-process, 20 s simulated: PyBullet {w['pybullet']:.1f} s  "
-          f"MuJoCo {w['mujoco']:.1f} s wall  speed-up x{w['pybullet'] / w['mujoco']:.2f} "
-          f"(target >= 2)")
+    print(f"ur5 default in-process, 20 s simulated: loop rtf PyBullet {w['pybullet_rtf']:.2f}  "
+          f"MuJoCo {w['mujoco_rtf']:.2f}  speed-up x{w['mujoco_rtf'] / w['pybullet_rtf']:.2f} "
+          f"(target >= 2); whole run (set-up, metrics, plot) PyBullet {w['pybullet']:.1f} s  "
+          f"MuJoCo {w['mujoco']:.1f} s wall  x{w['pybullet'] / w['mujoco']:.2f}")
 
 
 if __name__ == "__main__":

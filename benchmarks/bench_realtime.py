@@ -28,7 +28,9 @@ Target (issue 9): p99 <= 0.5 ms for each service and link.
 
     .venv/bin/python benchmarks/bench_realtime.py [--duration S] [--delays 1,5,50]
         [--profiles xmate7pro,ur5] [--policies rt,nort] [--layouts separate,shared]
-        [--out DIR]
+        [--set plant=mujoco] [--out DIR]
+
+A profile other than ``xmate7pro`` and ``ur5`` is a scenario name (``group3_flat``).
 """
 
 from __future__ import annotations
@@ -188,7 +190,8 @@ def analyse_recording(path: Path, s: Scenario, *, skip_s: float = 0.5) -> RunFid
 
 
 def run_case(profile: str, delay_ms: float, duration_s: float, out: Path,
-             policy: str = "default", layout: str = "separate") -> RunFidelity:
+             policy: str = "default", layout: str = "separate",
+             overrides: Sequence[str] = ()) -> RunFidelity:
     """One realtime run of ``profile`` with every link at ``delay_ms``; analysed.
 
     layout: ``separate`` (a process per service, ``forcehil run``'s default) or
@@ -197,6 +200,8 @@ def run_case(profile: str, delay_ms: float, duration_s: float, out: Path,
     policy: ``rt`` sets FORCEHIL_RT=1 (SCHED_FIFO, mlockall and affinity even on two
     CPUs); ``nort`` sets FORCEHIL_NO_RT=1 (none of it); ``default`` sets neither (what
     ``forcehil run`` does: FIFO only with more than two CPUs).
+
+    overrides: more ``--set`` strings for the scenario (e.g. ``plant=mujoco``).
     """
     from services.launch import RunFailed, run_scenario
 
@@ -207,8 +212,8 @@ def run_case(profile: str, delay_ms: float, duration_s: float, out: Path,
     elif policy == "rt":
         os.environ["FORCEHIL_RT"] = "1"
 
-    s = load_profile(profile, [*delay_overrides(delay_ms),
-                               f"rig=rt{os.getpid()}{profile}{int(delay_ms)}"],
+    s = load_profile(profile, [*delay_overrides(delay_ms), *overrides,
+                               f"rig=rt{os.getpid()}{profile.replace('_', '')}{int(delay_ms)}"],
                      duration_s=duration_s)
     d = out / f"{profile}_{delay_ms:g}ms_{policy}_{layout}"
     label = f"{profile} {policy} {layout}"
@@ -229,11 +234,12 @@ def run_case(profile: str, delay_ms: float, duration_s: float, out: Path,
 def run(duration_s: float = 10.0, delays: Sequence[float] = (1.0, 5.0, 50.0),
         profiles: Sequence[str] = PROFILES, out: Path | None = None,
         policies: Sequence[str] = ("default",),
-        layouts: Sequence[str] = ("separate",)) -> list[RunFidelity]:
+        layouts: Sequence[str] = ("separate",),
+        overrides: Sequence[str] = ()) -> list[RunFidelity]:
     """Every (profile, delay, policy, layout) case, one after the other (never two rigs at
     once); the policies and layouts of one case alternate, so they see the same machine."""
     base = out if out is not None else Path(tempfile.mkdtemp(prefix="bench_realtime_"))
-    return [run_case(p, d, duration_s, base, pol, lay) for p in profiles for d in delays
+    return [run_case(p, d, duration_s, base, pol, lay, overrides) for p in profiles for d in delays
             for pol in policies for lay in layouts]
 
 
@@ -303,6 +309,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--layouts", default="separate",
                     help="separate (a process per service) and/or shared (--shared-emulator: "
                     "the emulated hardware in one process), comma-separated; they alternate")
+    ap.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
+                    help="override a scenario value in every run (e.g. plant=mujoco); repeatable")
     a = ap.parse_args(argv)
     delays = [float(x) for x in a.delays.split(",") if x]
     profiles = [p for p in a.profiles.split(",") if p]
@@ -310,7 +318,7 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"{a.duration:g} s per run", flush=True)
     policies = [p for p in a.policies.split(",") if p in ("default", "rt", "nort")] or ["default"]
     layouts = [x for x in a.layouts.split(",") if x in ("separate", "shared")] or ["separate"]
-    res = run(a.duration, delays, profiles, a.out, policies, layouts)
+    res = run(a.duration, delays, profiles, a.out, policies, layouts, a.set)
     print(format_tables(res))
     return 0
 

@@ -4,13 +4,16 @@ Runs every paper case (``group[1-4]_*``) in-process once with ``plant=pybullet``
 once with ``plant=mujoco`` (same scenario, same seed), and prints one markdown table:
 mean, std and peak of the pressing force for both engines, the paper's numbers, and
 the difference between the engines; then the static F = k_e·δ, the sliding friction
-ratio and the spring1d agreement of both. This is the table in docs/plant.md.
+ratio and the spring1d agreement of both. These are the tables in docs/plant.md.
 
     .venv/bin/python benchmarks/cross_validate.py [--jobs 2] [--only NAME ...] [--rows FILE]
 
 Each finished run is appended to ``--rows`` (JSON lines) as it ends, and runs already
 there are not run again: an interrupted comparison resumes, and ``--table`` prints
-the table of what the file holds (cases missing an engine are marked).
+the table of what the file holds (cases missing an engine are marked; a row with a
+``source`` was carried over from an earlier measurement and is marked with it). A
+case runs as ``forcehil paper`` runs it: one whose verdict is final (unstable:
+``services/recorder/decided.py``) stops there, and the table says when and why.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from services.apps.paper import paper_scenarios
 from services.config.scenario import load_scenario
 
-__all__ = ["contact_checks", "main", "run_case"]
+__all__ = ["contact_checks", "main", "run_case", "spring_agreement"]
 
 PLANTS = ("pybullet", "mujoco")
 
@@ -109,16 +112,32 @@ def _table(names: list[str], by: dict[tuple[str, str], dict[str, Any]]) -> None:
     print("| case | mean PB / MJ (N) | std PB / MJ (N) | peak PB / MJ (N) | paper mean / std / max "
           "| Δmean, Δstd, Δpeak (MJ − PB) |")
     print("|---|---|---|---|---|---|")
+    sources: list[str] = []
     for n in names:
         a, b = by.get((n, "pybullet")), by.get((n, "mujoco"))
         if a is None or b is None:
-            print(f"| {n} | not run on {'PyBullet' if a is None else 'MuJoCo'} | | | | |")
+            miss = 'not run' if a is None and b is None else \
+                f"not run on {'PyBullet' if a is None else 'MuJoCo'}"
+            print(f"| {n} | {miss} | | | | |")
             continue
         d = [None if a[k] is None or b[k] is None else b[k] - a[k] for k in ("mean", "std", "peak")]
         pm, ps, px = a["paper"]
-        print(f"| {n} | {_f(a['mean'])} / {_f(b['mean'])} | {_f(a['std'], 3)} / {_f(b['std'], 3)} "
+        mark = ""
+        src = a.get("source") or b.get("source")
+        if src:  # a row carried over from an earlier measurement, not run by this file
+            if src not in sources:
+                sources.append(src)
+            mark = " " + "†" * (sources.index(src) + 1)
+        early = [f"{r['plant']} stopped at {r['stopped_early_at_s']:.1f} s "
+                 f"({r['stopped_early_why']})"
+                 for r in (a, b) if r.get("stopped_early_at_s") is not None]
+        note = f" (unstable: {'; '.join(early)})" if early else ""
+        print(f"| {n}{mark}{note} | {_f(a['mean'])} / {_f(b['mean'])} "
+              f"| {_f(a['std'], 3)} / {_f(b['std'], 3)} "
               f"| {_f(a['peak'])} / {_f(b['peak'])} | {_f(pm)} / {_f(ps)} / {_f(px)} "
               f"| {_f(d[0], 3)}, {_f(d[1], 3)}, {_f(d[2], 2)} |")
+    for i, src in enumerate(sources):
+        print(f"\n{'†' * (i + 1)} {src}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -151,7 +170,23 @@ def main(argv: list[str] | None = None) -> int:
         c = contact_checks(p)
         print(f"{p}: static F/(k_e δ) = {c['static']:.6f} at δ = {c['penetration_m'] * 1e3:.5f} mm "
               f"(commanded 1 mm); sliding friction ratio {c['friction']:.4f} (mu 0.3)")
+    print()
+    spring_agreement()
     return 0
+
+
+def spring_agreement(k_es: tuple[float, ...] = (2e3, 1e4)) -> None:
+    """The spring1d table: the settled F_z of ``tests/plant/test_plants_agree.py``'s
+    press-then-hold (2 mm/s for 2 s, then hold) on spring1d and both arms."""
+    from tests.plant.test_plants_agree import settled_force
+
+    print("| k_e (N/m) | spring1d | PyBullet | MuJoCo |")
+    print("|---|---:|---:|---:|")
+    for k in k_es:
+        f1 = settled_force("spring1d", k)
+        arms = [settled_force(p, k) for p in PLANTS]
+        cells = " | ".join(f"{f:.5f} N ({100 * (f - f1) / f1:+.4f} %)" for f in arms)
+        print(f"| {k:g} | {f1:.5f} N | {cells} |")
 
 
 if __name__ == "__main__":

@@ -34,6 +34,8 @@ from __future__ import annotations
 import math
 import operator
 import xml.etree.ElementTree as ET
+from itertools import repeat
+from operator import add, mul
 
 import numpy as np
 
@@ -292,7 +294,7 @@ class MuJoCoPlant(ArmPlant):
         # and dv = (v* - v) / dt. (Every list here has n entries: zip's strict check is skipped.)
         q, v = s[:n], s[n: 2 * n]
         cmd = self._qdot_cmd
-        refs = [r0 + c * dt for r0, c in zip(self._q_ref, cmd, strict=False)]
+        refs = list(map(add, self._q_ref, map(mul, cmd, repeat(dt))))  # r0 + c * dt
         if (all(map(operator.ge, refs, self._lower_list))
                 and all(map(operator.le, refs, self._upper_list))):
             hits: list[bool] | tuple[bool, ...] = self._no_flags
@@ -336,8 +338,8 @@ class MuJoCoPlant(ArmPlant):
             # |J^T F|_i <= |F| * (distance of joint i from the point of application)
             # <= |F| * reach_i: far from the limits the drive's share need not be
             # computed (its flags are False, nothing is clipped).
-            if all(map(operator.lt, [abs(x) + f_ext * r for x, r in zip(
-                    tot, self._reach_m, strict=False)], self._effort_flag)):
+            if all(map(operator.lt, map(add, map(abs, tot), map(mul, repeat(f_ext), self._reach_m)),
+                       self._effort_flag)):  # abs(x) + f_ext * r < e, joint by joint
                 tau = None
             else:
                 ext = self._external_forces()
