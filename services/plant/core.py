@@ -210,7 +210,8 @@ class PlantCore(ServiceCore):
                 break
             self._step_once(tick)
             t = t0 + plant.sim_ns
-            if periods is None or any(t % p == 0 for p in periods):
+            # On any publish grid: some t % p is 0 (not all are non-zero).
+            if periods is None or not all(map(t.__mod__, periods)):
                 out.append(self._truth_out(now_ns))
             else:
                 wrench, at_pos, at_eff = plant.step_trace()
