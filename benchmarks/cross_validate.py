@@ -165,6 +165,8 @@ def main(argv: list[str] | None = None) -> int:
                 with rows_path.open("a", encoding="utf-8") as f:
                     f.write(json.dumps(r) + "\n")
     _table(names, by)
+    if args.table:
+        return 0
     print()
     for p in PLANTS:
         c = contact_checks(p)
