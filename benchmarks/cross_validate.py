@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import contextlib
+import io
 import json
 import os
 import sys
@@ -185,8 +187,9 @@ def spring_agreement(k_es: tuple[float, ...] = (2e3, 1e4)) -> None:
     print("| k_e (N/m) | spring1d | PyBullet | MuJoCo |")
     print("|---|---:|---:|---:|")
     for k in k_es:
-        f1 = settled_force("spring1d", k)
-        arms = [settled_force(p, k) for p in PLANTS]
+        with contextlib.redirect_stdout(io.StringIO()):  # its own line per run
+            f1 = settled_force("spring1d", k)
+            arms = [settled_force(p, k) for p in PLANTS]
         cells = " | ".join(f"{f:.5f} N ({100 * (f - f1) / f1:+.4f} %)" for f in arms)
         print(f"| {k:g} | {f1:.5f} N | {cells} |")
 
