@@ -99,7 +99,38 @@ def main(argv: list[str] | None = None) -> int:
         for p in PLANTS:
             r = by.get((s, p, grid))
             print(_line(r) if r else f"| {s} | {p} | not run | | | |")
+    for s in scenarios:
+        rs = [by.get((s, p, grid)) for p in PLANTS]
+        if all(rs):
+            print(f"\n{s}, every probe:\n")
+            print(_probes([r for r in rs if r]))
     return 0
+
+
+def _probe_cell(p: dict[str, Any] | None) -> str:
+    if p is None:
+        return "not probed"
+    out = "stable" if p["stable"] else "UNSTABLE"
+    if p.get("error"):
+        out += f" (run failed: {str(p['error']).splitlines()[0][:80]})"
+    if p["std"] is not None:
+        out += f", std {p['std']:.3f} N"
+    if p["peak"] is not None:
+        out += f", peak {p['peak']:.2f} N"
+    if p["stopped_early_at_s"] is not None:
+        out += f", stopped at {p['stopped_early_at_s']:.1f} s"
+    return out
+
+
+def _probes(rows: list[dict[str, Any]]) -> str:
+    """Every probed latency with each plant's verdict, std, peak and early stop."""
+    by_x = [{p["latency_ms"]: p for p in r["probes"]} for r in rows]
+    xs = sorted(set().union(*by_x))
+    lines = ["| latency (ms) | " + " | ".join(r["plant"] for r in rows) + " |",
+             "|---:|" + "---|" * len(rows)]
+    for x in xs:
+        lines.append(f"| {x:g} | " + " | ".join(_probe_cell(b.get(x)) for b in by_x) + " |")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
