@@ -52,7 +52,8 @@ def critical_latency(scenario: str, plant: str, *, full: bool = False) -> dict[s
         m = p.metrics
         pts.append({"latency_ms": x, "stable": p.stable, "error": p.error,
                     "std": m.get("std_force_N"), "peak": m.get("peak_force_N"),
-                    "stopped_early_at_s": m.get("stopped_early_at_s")})
+                    "stopped_early_at_s": m.get("stopped_early_at_s"),
+                    "reasons": list(p.verdict.get("reasons") or [])})
     return {"scenario": scenario, "plant": plant, "grid": "full" if full else "quick",
             "stable_side": res.stable_side, "converged": res.converged,
             "boundaries": [(b.stable_at, b.unstable_at) for b in res.boundaries],
@@ -119,6 +120,8 @@ def _probe_cell(p: dict[str, Any] | None) -> str:
         out += f", peak {p['peak']:.2f} N"
     if p["stopped_early_at_s"] is not None:
         out += f", stopped at {p['stopped_early_at_s']:.1f} s"
+    if not p["stable"] and p.get("reasons"):  # rows written before reasons were kept lack it
+        out += f" ({'; '.join(p['reasons'])})"
     return out
 
 
