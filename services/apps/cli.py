@@ -91,6 +91,13 @@ def build_parser() -> argparse.ArgumentParser:
         "same recording, faster)",
     )
     p.add_argument(
+        "--recorder-process",
+        action="store_true",
+        help="lockstep: the recorder as a process of its own, with every message on Zenoh "
+        "for it (default: the launcher records, and only what another process subscribes "
+        "to goes on Zenoh; same recording, faster)",
+    )
+    p.add_argument(
         "--shared-emulator",
         action="store_true",
         help="realtime: plant, ft_sensor and robot_server in one process (one clock, one "

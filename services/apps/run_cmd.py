@@ -63,7 +63,8 @@ def run_command(args: argparse.Namespace) -> int:
         m = run_scenario(s, args.runtime, args.out, controller_cmd=args.controller,
                          quiet=args.quiet, net=network_options(args),
                          separate=args.separate_processes, shared=args.shared_emulator,
-                         ros2_controller_cmd=ros2)
+                         ros2_controller_cmd=ros2,
+                         recorder_process=getattr(args, "recorder_process", False))
     except RunFailed as exc:
         print(f"forcehil run: failed: {exc}", file=sys.stderr)
         return 1

@@ -50,11 +50,13 @@ def publish_start(session: Any, s: Scenario) -> int:
     return t0
 
 
-def publish_stop(session: Any, s: Scenario) -> None:
-    """The launcher's stop tick: hosts and the recorder end (the recorder closes its file)."""
+def publish_stop(session: Any, s: Scenario) -> ClockTick:
+    """The launcher's stop tick: hosts and the recorder end (the recorder closes its file).
+    Returns it (a recording beside the launcher records it too)."""
     tick = ClockTick(seq=1, stamp_ns=s.duration_ns, source=LAUNCHER_NAME, round=1,
                      time_ns=s.duration_ns, stop=True)
     session.put(key(s.rig, Topic.CLOCK_TICK), encode(tick))
+    return tick
 
 
 def _ask_recorder(session: Any, s: Scenario) -> dict[str, Any] | None:

@@ -9,9 +9,13 @@ the outputs.
 Lockstep hosts the emulated hardware (plant, ft_sensor, robot_server) in this
 process beside the clock master, so only the controller's rounds cost Zenoh
 hops; the controller (built-in, or the user's ``controller_cmd`` behind an
-:class:`~services.runtime.external.ExternalController`) and the recorder are
-processes of their own. ``separate`` gives every service its own process in
-lockstep too, as realtime does by default (same recording, slower). Realtime
+:class:`~services.runtime.external.ExternalController`) is a process of its own.
+It records here too (:mod:`services.recorder.beside`), and puts on Zenoh only what
+another process subscribes to (the controller's inputs, events, statistics);
+``recorder_process`` starts the recorder as a process of its own instead, and then
+every message goes on Zenoh for it (as realtime always does). ``separate`` gives
+every service its own process in lockstep too, as realtime does by default (same
+recording, slower). Realtime
 with ``shared`` hosts the emulated hardware in one child process
 (:data:`~services.core.EMULATOR_PROCESS`, a
 :class:`~services.runtime.realtime_group.RealtimeGroup`).
@@ -32,7 +36,7 @@ from typing import Any, Literal
 
 import zenoh
 
-from protocol import DecodeError, Event, Topic, WrenchSample, decode, key, rig_key
+from protocol import DecodeError, Event, Message, Topic, WrenchSample, decode, key, rig_key
 from services.assembly import build_core
 from services.config.scenario import Scenario
 from services.controller.core import ControllerCore
@@ -47,7 +51,9 @@ from services.launch.control import (
 from services.launch.environment import child_command, controller_env, role_env
 from services.launch.errors import RunFailed
 from services.launch.supervise import CONTROLLER_GRACE_S
-from services.recorder.outputs import finish_run
+from services.recorder.beside import BesideRecording, fan_out
+from services.recorder.decided import DecidedRule, DecidedWatch
+from services.recorder.outputs import RecorderSink, finish_run, run_metadata
 from services.ros2 import BRIDGE_TOKEN, NODE_PROCESS, bridge_command
 from services.runtime import machine_probe
 from services.runtime.external import ExternalController
@@ -144,6 +150,16 @@ class _Progress:
         with self._lock:
             self.events.append(m)
 
+    def see(self, _key: str, m: Message, _data: bytes) -> None:
+        """The same, for a message handed over in memory (a runtime's sink)."""
+        if isinstance(m, WrenchSample):
+            with self._lock:
+                self.sim_s = m.sample_ns / 1e9
+                self.force_N = -m.force_N[2]
+        elif isinstance(m, Event):
+            with self._lock:
+                self.events.append(m)
+
     def show(self, final: bool = False) -> None:
         if not self.enabled:
             return
@@ -163,7 +179,8 @@ class _Rig:
 
     def __init__(self, s: Scenario, runtime: str, out: Path, controller_cmd: str | None,
                  net: NetworkOptions, separate: bool, progress: _Progress,
-                 shared: bool = False, ros2_cmd: str | None = None) -> None:
+                 shared: bool = False, ros2_cmd: str | None = None,
+                 recorder_process: bool = False, decided: DecidedRule | None = None) -> None:
         self.s = s
         #: a ROS 2 controller: the bridge is the controller process, ros2_cmd runs beside it
         self.ros2_cmd = ros2_cmd
@@ -176,6 +193,14 @@ class _Rig:
         self.net = net
         self.topo = _topology(net)
         self.hosted = runtime == "lockstep" and not separate
+        #: the recorder as a process of its own (realtime always); else the recording
+        #: is made in this process (lockstep), ``beside``
+        self.recorder_process = runtime == "realtime" or recorder_process
+        self.beside: BesideRecording | None = None
+        #: a decided run (hosted lockstep) ends when this says so
+        self.watch: DecidedWatch | None = None
+        self.decided = decided if self.hosted else None
+        self.summary: LockstepSummary | None = None
         #: realtime: the emulated hardware in one child process
         self.shared = runtime == "realtime" and shared
         #: realtime: the bare loop's lateness beside the run (machine_probe), if measured
@@ -197,12 +222,31 @@ class _Rig:
                             self.topo.child_mode, **kw)
         spawn(name, cmd, self.logs, role_env(self.env, self.net.cfg_file, name), self.procs)
 
+    def open_recording(self) -> None:
+        """Lockstep without a recorder process: the recording in this process, open
+        before any child starts (so it records from the first message)."""
+        if self.recorder_process:
+            return
+        sink = RecorderSink.open(self.out / "recording.mcap", rig=self.s.rig,
+                                 metadata=run_metadata(self.s, self.runtime, 0))
+        self.beside = BesideRecording(sink)
+        # Hosted, the command key's consumer (the robot server's host, or a swapped
+        # controller's stand-in) hands every command to the recording itself.
+        skip = [key(self.s.rig, Topic.COMMAND)] if self.hosted else []
+        self.beside.subscribe(self.session, self.s.rig, skip)
+
+    def close_beside(self, stop_ns: int | None) -> None:
+        """Close the recording made in this process, if any (idempotent)."""
+        if self.beside is not None:
+            self.beside.close(stop_ns)
+
     def start_children(self) -> None:
         self.logs.mkdir(parents=True, exist_ok=True)
-        # The recorder first, so it is subscribed before anything is published.
-        self._start("recorder", out=self.out)
-        if not self.watcher.wait_for(["recorder"], 60.0):
-            raise RunFailed(f"recorder not alive within 60 s:\n{self.procs[0].tail()}")
+        if self.recorder_process:
+            # The recorder first, so it is subscribed before anything is published.
+            self._start("recorder", out=self.out)
+            if not self.watcher.wait_for(["recorder"], 60.0):
+                raise RunFailed(f"recorder not alive within 60 s:\n{self.procs[0].tail()}")
         for name in self.names:
             if not (self.shared and name in EMULATOR_CORES):
                 self._start(name)
@@ -271,8 +315,19 @@ class _Rig:
         stand-in (it hands its replies to the robot server's host)."""
         s = self.s
         cores = [build_core(n, s, "lockstep") for n in EMULATOR_CORES]
+        bes = self.beside
+        if self.decided is not None:
+            self.watch = DecidedWatch(self.decided, bes.sink if bes is not None else None)
+        record = fan_out(self.watch or (bes.sink if bes is not None else None),
+                         self.progress.see if self.progress.enabled else None)
+        tap = bes.tap if bes is not None else None
+        # Without a recorder process only the controller's inputs cross a process (and
+        # events and statistics, for whoever watches the rig: rare and small).
+        wire = None if bes is None else frozenset(
+            (*spec_of(ControllerCore).inputs, Topic.EVENTS, Topic.STATS))
         hosts: list[LocalHost] = local_hosts(cores, self.session, lambda c: HostOptions(
-            rig=s.rig, runtime="lockstep", wait_timeout_s=DEFAULT_WAIT_TIMEOUT_S))
+            rig=s.rig, runtime="lockstep", wait_timeout_s=DEFAULT_WAIT_TIMEOUT_S),
+            record=record, tap=tap, wire=wire)
         local: list[InProcessParticipant] = list(hosts)
         if self.external:
             # No tick follows a sample to flush the batched puts: the sample goes express,
@@ -284,7 +339,7 @@ class _Rig:
             target = robot.proxied_by("controller", Topic.COMMAND)
             local.append(ExternalController(self.session, s.rig, spec_of(ControllerCore),
                                             target, timeout_s=DEFAULT_WAIT_TIMEOUT_S,
-                                            alive=self.controller_alive))
+                                            alive=self.controller_alive, tap=tap))
         return local
 
     def _wait_controller(self) -> bool:
@@ -311,13 +366,16 @@ class _Rig:
             self.check_children()
             missing = sorted(set(self.names) - self.watcher.alive())
             raise RunFailed(f"services {missing} not alive within 120 s")
-        self.recorder_sees([*self.names, *(["controller"] if self.external else [])])
+        if self.recorder_process:
+            self.recorder_sees([*self.names, *(["controller"] if self.external else [])])
         local = self._local_participants() if self.hosted else []
         local_names = {lp.spec.name for lp in local}
         specs = [p for p in participant_specs(not self.external) if p.name not in local_names]
         master = ClockMaster(self.session, self.s.rig, specs, self.s.duration_ns,
-                             start_timeout_s=120.0, local=local)
-        summary = self._drive(master, local)
+                             start_timeout_s=120.0, local=local,
+                             record=self.beside.sink if self.beside is not None else None,
+                             stop=self.watch.decided if self.watch is not None else None)
+        summary = self.summary = self._drive(master, local)
         published: dict[str, int] = {}
         for k, v in summary.published.items():
             topic = rig_key(self.s.rig, k.split("/", 1)[1])
@@ -413,11 +471,30 @@ class _Rig:
             rec.popen.wait(timeout=10.0)
 
     # -- the end ------------------------------------------------------------------------
+    def _close_beside(self, expected: dict[str, int]) -> str | None:
+        failure = None
+        bes = self.beside
+        assert bes is not None
+        if not bes.wait_holds(expected, 10.0):
+            failure = f"the recording lacks messages: {bes.sink.missing(expected)}"
+        # The hosts this launcher started send their final statistics at the master's
+        # stop tick, then leave: wait (bounded) for that, and for what they sent.
+        deadline = time.monotonic() + 10.0
+        while set(self.names) & self.watcher.alive() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        bes.wait_quiet(0.05, 1.0)
+        tick = publish_stop(self.session, self.s)
+        bes.sink(key(self.s.rig, Topic.CLOCK_TICK), tick, b"")
+        bes.close(self.summary.final_ns if self.summary is not None else None)
+        return failure
+
     def recorder(self) -> ServiceProcess | None:
         return next((p for p in self.procs if p.name == "recorder"), None)
 
     def close_recording(self, expected: dict[str, int] | None) -> str | None:
         """Let the recorder take everything and close its file; the failure, if any."""
+        if self.beside is not None:
+            return self._close_beside(expected or {})
         failure = None
         complete = wait_recorder_quiet(self.session, self.s, 10.0, expected)
         if not complete and expected is not None:
@@ -435,8 +512,13 @@ class _Rig:
 def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str | None,
                   quiet: bool, net: NetworkOptions | None = None,
                   separate: bool = False, shared: bool = False,
-                  ros2_cmd: str | None = None) -> dict[str, Any]:
+                  ros2_cmd: str | None = None, recorder_process: bool = False,
+                  decided: DecidedRule | None = None) -> dict[str, Any]:
     """Run ``s`` across processes (see the module docstring); returns the metrics.
+
+    ``decided``: hosted lockstep ends the run as soon as its verdict is final, as
+    in-process does (``stopped_early_at_s``); ``--separate-processes`` and realtime
+    run to the end.
 
     Raises :class:`RunFailed` when the run did not complete (the outputs of what
     was recorded are still written).
@@ -449,16 +531,19 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
                         "its replies at the instants the built-in controller's would be")
     progress = _Progress(s, not quiet)
     rig = _Rig(s, runtime, out, controller_cmd, net or NetworkOptions(), separate, progress,
-               shared, ros2_cmd)
+               shared, ros2_cmd, recorder_process, decided)
     t_start = time.monotonic()
     failure: str | None = None
     try:
         with open_session(rig.topo.launcher) as session:
             rig.session = session
-            subs = [session.declare_subscriber(key(s.rig, Topic.WRENCH), progress.on_wrench),
-                    session.declare_subscriber(key(s.rig, Topic.EVENTS), progress.on_event)]
+            # Hosted lockstep hands the progress line its messages in memory.
+            subs = [] if rig.hosted else [
+                session.declare_subscriber(key(s.rig, Topic.WRENCH), progress.on_wrench),
+                session.declare_subscriber(key(s.rig, Topic.EVENTS), progress.on_event)]
             with LivelinessWatcher(session, s.rig) as watcher:
                 rig.watcher = watcher
+                rig.open_recording()
                 rig.start_children()
                 expected = rig.run_lockstep() if runtime == "lockstep" else None
                 if runtime == "realtime":
@@ -469,15 +554,25 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
                 sub.undeclare()
     except KeyboardInterrupt:
         stop_all(rig.procs)
+        rig.close_beside(None)
         raise
     except RunFailed:
         stop_all(rig.procs)
+        rig.close_beside(None)  # what every process sent until it stopped
         with contextlib.suppress(Exception):
             finish_run(s, runtime, out, time.monotonic() - t_start, {})
         raise
     finally:
         stop_all(rig.procs)
-    metrics = finish_run(s, runtime, out, time.monotonic() - t_start, {}, {
+        rig.close_beside(None)
+    extra: dict[str, Any] = {}
+    if rig.decided is not None and rig.summary is not None:
+        # Simulated time at which the decided run ended (None: it ran to the end).
+        early = rig.summary.stopped_early and rig.watch is not None
+        extra["stopped_early_at_s"] = rig.summary.final_ns * 1e-9 if early else None
+        extra["stopped_early_why"] = rig.watch.why if early and rig.watch else None
+    invalid = dict(rig.beside.sink.invalid) if rig.beside is not None else {}
+    metrics = finish_run(s, runtime, out, time.monotonic() - t_start, invalid, {**extra,
         "service_exit_codes": {p.name: p.popen.returncode for p in rig.procs},
         "controller_cmd": controller_cmd,
         **({"ros2_controller_cmd": ros2_cmd} if ros2_cmd is not None else {}),

@@ -73,17 +73,20 @@ def run_scenario(
     shared: bool = False,
     decided: DecidedRule | None = None,
     ros2_controller_cmd: str | None = None,
+    recorder_process: bool = False,
 ) -> dict[str, Any]:
     """Run ``s`` and write recording.mcap, metrics.json, force.png (and logs) to ``out_dir``.
 
-    ``decided``: end the run as soon as its verdict is final (in-process runs;
-    ``stopped_early_at_s`` in the metrics, ``services.recorder.decided``).
+    ``decided``: end the run as soon as its verdict is final (in-process and hosted
+    lockstep runs; ``stopped_early_at_s`` in the metrics, ``services.recorder.decided``).
 
     ``separate``: lockstep with every service in its own process (by default the
     emulated hardware shares the launcher's process). ``shared``: realtime with the
     emulated hardware in one process (by default one process per service).
     ``ros2_controller_cmd``: a ROS 2 controller, run beside the ROS 2 bridge
-    (docs/ros2.md) in place of the built-in controller.
+    (docs/ros2.md) in place of the built-in controller. ``recorder_process``:
+    lockstep with the recorder as a process of its own (by default the launcher
+    records; realtime always has the recorder process).
     Returns the metrics dict. Raises :class:`RunFailed` when the run did not
     complete, and before anything is written when the request cannot run.
     """
@@ -94,6 +97,9 @@ def run_scenario(
                         "in-process runs every core in this one process")
     if ros2_controller_cmd is not None:
         _check_ros2(runtime, controller_cmd)
+    if recorder_process and runtime != "lockstep":
+        raise RunFailed("--recorder-process is lockstep's: realtime always records in a "
+                        "process of its own, in-process in the run's process")
     if shared and runtime != "realtime":
         raise RunFailed("--shared-emulator is realtime's: lockstep shares the emulated "
                         "hardware already (unless --separate-processes), in-process all cores")
@@ -104,7 +110,8 @@ def run_scenario(
         return _run_inprocess(s, out, quiet, decided)
     return run_networked(s, runtime, out, controller_cmd=controller_cmd, quiet=quiet,
                          net=net, separate=separate, shared=shared,
-                         ros2_cmd=ros2_controller_cmd)
+                         ros2_cmd=ros2_controller_cmd, recorder_process=recorder_process,
+                         decided=decided)
 
 
 def _check_ros2(runtime: str, controller_cmd: str | None) -> None:

@@ -113,6 +113,21 @@ class RecorderSink:
                 self.invalid[key] += 1
                 self.last_error[key] = str(exc)
 
+    def record_payload(self, key: str, payload: bytes) -> bool:
+        """Zenoh entry of a lockstep recording: decode ``payload`` and record it as
+        :meth:`__call__` records a message (log time on the rig's clock, never the
+        arrival's). An undecodable payload is counted in ``invalid``. Returns whether
+        it was recorded."""
+        try:
+            msg = protocol.decode_any(payload)
+        except protocol.DecodeError as exc:
+            with self._lock:
+                self.invalid[key] += 1
+                self.last_error[key] = str(exc)
+            return False
+        self(key, msg, payload)
+        return True
+
     def record(self, key: str, payload: bytes | bytearray | memoryview, arrival_ns: int) -> bool:
         """Zenoh entry: decode ``payload`` and record it at ``arrival_ns``.
 

@@ -69,10 +69,14 @@ class ExternalController(InProcessParticipant):
         (``Inbox.external``, handled at the round's instant) and the rejected
         payloads (``Inbox.invalid``, counted by its core).
     alive: whether the process still runs; a wait ends at once when it is gone.
+    tap: ``tap(key, payload)`` sees every payload on the command key as it arrives,
+        before anything is handed to the robot server (the recording beside the
+        master: it holds every command the robot can have applied).
     """
 
     def __init__(self, session: zenoh.Session, rig: str, spec: ParticipantSpec, target: Inbox,
-                 *, timeout_s: float, alive: Callable[[], bool] = lambda: True) -> None:
+                 *, timeout_s: float, alive: Callable[[], bool] = lambda: True,
+                 tap: Callable[[str, bytes], None] | None = None) -> None:
         if Topic.COMMAND not in spec.outputs or Topic.WRENCH not in spec.inputs:
             raise ValueError(f"spec: {spec.name} must consume {Topic.WRENCH.value} and "
                              f"publish {Topic.COMMAND.value}")
@@ -82,6 +86,7 @@ class ExternalController(InProcessParticipant):
         self._target = target
         self._timeout_s = timeout_s
         self._alive = alive
+        self._tap = tap
         self._cond = threading.Condition()
         self._arrived: list[_Arrival] = []
         self._answered = -1  # seq of the latest sample answered
@@ -93,8 +98,7 @@ class ExternalController(InProcessParticipant):
 
     # -- zenoh side ---------------------------------------------------------------------
     def __enter__(self) -> ExternalController:
-        self._sub = self._session.declare_subscriber(key(self._rig, Topic.COMMAND),
-                                                     self._on_command)
+        self._sub = self._session.declare_subscriber(self.command_key, self._on_command)
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -102,8 +106,15 @@ class ExternalController(InProcessParticipant):
             self._sub.undeclare()
             self._sub = None
 
+    @property
+    def command_key(self) -> str:
+        """The key this stand-in subscribes to (the swapped controller's commands)."""
+        return key(self._rig, Topic.COMMAND)
+
     def _on_command(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
+        if self._tap is not None:
+            self._tap(str(sample.key_expr), payload)
         item: VelocityCommand | DecodeError
         try:
             item = decode(payload, VelocityCommand)

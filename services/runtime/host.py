@@ -125,6 +125,8 @@ class ServiceHost(ABC):
     express_data = False
     #: Lockstep waits for every message (BLOCK); realtime overrides it (DROP).
     congestion_control = zenoh.CongestionControl.BLOCK
+    #: Who gets this host's messages (None: Zenoh's default, this session's subscribers too).
+    destination: zenoh.Locality | None = None
 
     def __init__(self, core: ServiceCore, session: zenoh.Session, options: HostOptions) -> None:
         if core.name not in SERVICE_ORDER:
@@ -161,13 +163,18 @@ class ServiceHost(ABC):
             # the batch leaves. Clock messages always go express: a round waits on them.
             express = self.express_data or topic in self.express_topics
             p = self.session.declare_publisher(
-                k, congestion_control=self.congestion_control, express=express)
+                k, congestion_control=self.congestion_control, express=express,
+                allowed_destination=self.destination)
             self._pubs[(topic, suffix)] = p
         return p
 
     def publish(self, outs: list[Outbound]) -> None:
         for ob in outs:
-            self._pub(ob.topic, ob.suffix).put(encode(ob.message))
+            self.emit(ob.topic, ob.suffix, ob.message)
+
+    def emit(self, topic: Topic, suffix: str, message: Message) -> None:
+        """Send one message of this host (its core's, its statistics, its errors)."""
+        self._pub(topic, suffix).put(encode(message))
 
     def _host_msg_seq(self, what: str) -> int:
         n = self._host_seq.get(what, 0)
@@ -177,7 +184,7 @@ class ServiceHost(ABC):
     def publish_error(self, detail: str) -> None:
         ev = Event(seq=self._host_msg_seq("event"), stamp_ns=self._now, source=self.name,
                    kind="service_error", severity="error", detail=detail[-4000:])
-        self._pub(Topic.EVENTS).put(encode(ev))
+        self.emit(Topic.EVENTS, "", ev)
 
     def _stats_values(self) -> dict[str, float]:
         v: dict[str, float] = {"invalid": float(self.invalid_count)}
@@ -204,7 +211,7 @@ class ServiceHost(ABC):
         return self._host_seq.get("stats", 0)
 
     def publish_stats(self) -> None:
-        self._pub(Topic.STATS, self.name).put(encode(self.stats()))
+        self.emit(Topic.STATS, self.name, self.stats())
 
     def maybe_stats(self) -> None:
         if self.opt.stats and self._now >= self._next_stats_ns:

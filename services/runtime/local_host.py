@@ -15,9 +15,10 @@ from collections.abc import Callable, Sequence
 
 import zenoh
 
-from protocol import Topic, encode, key
+from protocol import Message, Topic, encode, key
 from services.core import Outbound, ServiceCore
 from services.runtime.host import HostError, HostOptions, Inbox
+from services.runtime.inprocess import Sink
 from services.runtime.lockstep_host import LockstepHost
 from services.runtime.participants import InProcessParticipant, LocalDone, spec_of
 from services.runtime.zenoh_session import announce
@@ -26,7 +27,11 @@ __all__ = ["LocalHost", "local_hosts"]
 
 
 class _LocalServiceHost(LockstepHost):
-    """A host whose core's messages also go, in memory, to the cores hosted beside it."""
+    """A host whose core's messages also go, in memory, to the cores hosted beside it
+    (and to the recording beside the master, if there is one)."""
+
+    #: Toward other processes only: this process has every message in memory.
+    destination = zenoh.Locality.REMOTE
 
     def __init__(self, core: ServiceCore, session: zenoh.Session, options: HostOptions) -> None:
         super().__init__(core, session, options)
@@ -37,10 +42,29 @@ class _LocalServiceHost(LockstepHost):
         # express tick right after a round pushes them out, and unticked batches
         # still leave within tens of µs (notes/zenoh.md: RTT 232 vs 189 µs).
         self.express_data = False
+        #: every message of this host, in publish order (the recording beside the
+        #: master, the progress line); None: nothing sees them in memory
+        self.record: Sink | None = None
+        #: the topics put on Zenoh (a remote participant's inputs, events, statistics);
+        #: None: every one (a recorder process records them from Zenoh)
+        self.wire: frozenset[Topic] | None = None
+        self._keys: dict[tuple[Topic, str], str] = {}
+
+    def emit(self, topic: Topic, suffix: str, message: Message) -> None:
+        rec = self.record
+        if rec is not None:
+            k = self._keys.get((topic, suffix))
+            if k is None:
+                k = self._keys[(topic, suffix)] = (
+                    key(self.opt.rig, topic, suffix) if suffix else key(self.opt.rig, topic))
+            rec(k, message, b"")
+        wire = self.wire
+        if wire is None or topic in wire:
+            self._pub(topic, suffix).put(encode(message))
 
     def publish(self, outs: list[Outbound]) -> None:
         for ob in outs:
-            self._pub(ob.topic, ob.suffix).put(encode(ob.message))
+            self.emit(ob.topic, ob.suffix, ob.message)
             if ob.suffix:
                 continue  # suffixed keys are never a core input
             # No lock: only this thread writes these (source, topic) entries and
@@ -55,9 +79,11 @@ class LocalHost(InProcessParticipant):
     process: the same round semantics as a :class:`ServiceHost` in its own process
     (deliveries, lazy stepping, an external controller's reply), with no hop.
 
-    Its messages still go out on Zenoh (the recorder, remote participants); cores
-    hosted together also get each other's in memory, so an input that only local
-    cores produce is not subscribed at all. Build a set with :func:`local_hosts`
+    Its messages go on Zenoh for other processes (all of them for a recorder
+    process; else only the topics in ``host.wire``: a remote participant's inputs,
+    events, statistics) and, in memory, to ``host.record`` (the recording beside the
+    master); cores hosted together also get each other's in memory, so an input
+    that only local cores produce is not subscribed at all. Build a set with :func:`local_hosts`
     and use each as a context manager (subscribers and liveliness token).
     """
 
@@ -68,6 +94,9 @@ class LocalHost(InProcessParticipant):
         self.host = _LocalServiceHost(core, session, options)
         self.spec = spec_of(core)
         self._subscribe = tuple(subscribe)
+        #: ``tap(key, payload)``: sees every payload this host's subscribers receive
+        #: (from other processes), before the host files it (the recording)
+        self.tap: Callable[[str, bytes], None] | None = None
         #: participants whose messages reach this host through a stand-in (an
         #: external controller's), delivered at the round's instant
         self._proxied: set[str] = set()
@@ -88,7 +117,8 @@ class LocalHost(InProcessParticipant):
         stack = contextlib.ExitStack()
         try:
             for t in self._subscribe:
-                sub = h.session.declare_subscriber(key(h.opt.rig, t), h._on_input(t))
+                sub = h.session.declare_subscriber(key(h.opt.rig, t),
+                                                   _tapped(self.tap, h._on_input(t)))
                 stack.callback(sub.undeclare)
             for qbl in h.declare_queryables():
                 stack.callback(qbl.undeclare)
@@ -104,13 +134,17 @@ class LocalHost(InProcessParticipant):
             self._stack.close()
             self._stack = None
 
+    def subscribed_keys(self) -> list[str]:
+        """The keys this host subscribes to (what reaches it from other processes)."""
+        return [key(self.host.opt.rig, t) for t in self._subscribe]
+
     def start(self, t_ns: int, participants: Sequence[str]) -> LocalDone:
         h = self.host
         h.participants = set(participants) - self._proxied
         h._now = t_ns
-        for t in (*h.core.outputs, Topic.EVENTS):
-            h._pub(Topic(t))
-        h._pub(Topic.STATS, h.name)
+        for t in (*h.core.outputs, Topic.EVENTS, Topic.STATS):
+            if h.wire is None or Topic(t) in h.wire:
+                h._pub(Topic(t), h.name if Topic(t) is Topic.STATS else "")
 
         def go() -> LocalDone:
             h.publish(h.core.start(t_ns))
@@ -171,19 +205,36 @@ class LocalHost(InProcessParticipant):
             raise HostError(detail) from exc
 
 
+def _tapped(tap: Callable[[str, bytes], None] | None,
+            handler: Callable[[zenoh.Sample], None]) -> Callable[[zenoh.Sample], None]:
+    if tap is None:
+        return handler
+
+    def both(sample: zenoh.Sample) -> None:
+        tap(str(sample.key_expr), sample.payload.to_bytes())
+        handler(sample)
+    return both
+
+
 def local_hosts(cores: Sequence[ServiceCore], session: zenoh.Session,
-                options: Callable[[ServiceCore], HostOptions]) -> list[LocalHost]:
+                options: Callable[[ServiceCore], HostOptions], *,
+                record: Sink | None = None, tap: Callable[[str, bytes], None] | None = None,
+                wire: frozenset[Topic] | None = None) -> list[LocalHost]:
     """:class:`LocalHost` s for ``cores`` (one process), wired to each other.
 
     ``options(core)`` gives each one's :class:`HostOptions`. An input some other
-    core here produces is delivered in memory and not subscribed.
+    core here produces is delivered in memory and not subscribed. ``record`` sees
+    every message they publish, in publish order; ``tap`` every payload they receive
+    from other processes; ``wire``: the topics they put on Zenoh (None: all).
     """
     outputs = {c.name: {Topic(t) for t in c.outputs} for c in cores}
     hosts: list[LocalHost] = []
     for c in cores:
         subscribe = [Topic(t) for t in c.inputs
                      if not any(Topic(t) in outs for n, outs in outputs.items() if n != c.name)]
-        hosts.append(LocalHost(c, session, options(c), subscribe))
+        h = LocalHost(c, session, options(c), subscribe)
+        h.host.record, h.host.wire, h.tap = record, wire, tap
+        hosts.append(h)
     for h in hosts:
         for other in hosts:
             if other is not h:

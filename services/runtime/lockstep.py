@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Generator, Sequence
+from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,6 +28,7 @@ import zenoh
 
 from protocol import ClockTick, Event, StepDone, Topic, decode, encode, key, validate_rig
 from services.core import DEFAULT_MAX_PASSES, SERVICE_ORDER
+from services.runtime.inprocess import Sink
 from services.runtime.lockstep_plan import RoundPlan
 from services.runtime.participants import (
     DEFAULT_ROUND_TIMEOUT_S,
@@ -61,6 +62,8 @@ class LockstepSummary:
     remote_wait_s: float = 0.0
     wall_s: float = 0.0
     published: dict[str, int] = field(default_factory=dict)
+    #: ``stop`` ended the run at ``final_ns``, before ``until_ns`` (a decided run)
+    stopped_early: bool = False
 
 
 class ClockMaster:
@@ -69,6 +72,12 @@ class ClockMaster:
     Use inside an open session; :meth:`run` returns when ``until_ns`` is done
     and every participant was told to stop, or raises :class:`LockstepError`
     after publishing an ``Event(kind="run_failed")``.
+
+    record: ``record(key, message, b"")`` sees every message the master itself
+    sends (ticks, ``run_failed``): the recording beside it. stop: asked after every
+    instant, as :func:`~services.runtime.inprocess.run_inprocess` asks it; True ends
+    the run there (the final flush and the stop tick still follow), with
+    ``summary.stopped_early`` set.
     """
 
     def __init__(self, session: zenoh.Session, rig: str, participants: Sequence[ParticipantSpec],
@@ -76,7 +85,9 @@ class ClockMaster:
                  round_timeout_s: float = DEFAULT_ROUND_TIMEOUT_S,
                  start_timeout_s: float = DEFAULT_START_TIMEOUT_S,
                  max_passes: int = DEFAULT_MAX_PASSES,
-                 local: Sequence[InProcessParticipant] = ()) -> None:
+                 local: Sequence[InProcessParticipant] = (),
+                 record: Sink | None = None,
+                 stop: Callable[[], bool] | None = None) -> None:
         validate_rig(rig)
         names = [p.name for p in participants] + [lp.spec.name for lp in local]
         if len(set(names)) != len(names):
@@ -101,6 +112,9 @@ class ClockMaster:
         self.round_timeout_s = round_timeout_s
         self.start_timeout_s = start_timeout_s
         self.max_passes = max_passes
+        self._record = record
+        self._stop = stop
+        self._tick_key = key(rig, Topic.CLOCK_TICK)
         self._cond = threading.Condition()
         self._dones: dict[tuple[str, int], StepDone] = {}
         self._lost: list[str] = []
@@ -158,6 +172,8 @@ class ClockMaster:
                         manifest=manifest, active=active, stop=stop)
         self._seq_tick += 1
         pub.put(encode(msg))
+        if self._record is not None:
+            self._record(self._tick_key, msg, b"")
         return r
 
     def _fail(self, pub_events: Any, pub_tick: Any, t: int, why: str) -> None:
@@ -165,6 +181,8 @@ class ClockMaster:
                    severity="error", detail=why[:4000])
         self._seq_event += 1
         pub_events.put(encode(ev))
+        if self._record is not None:
+            self._record(key(self.rig, Topic.EVENTS), ev, b"")
         self._tick(pub_tick, t, {}, {}, stop=True)
 
     # -- the run --------------------------------------------------------------------------
@@ -317,6 +335,9 @@ class ClockMaster:
                 summary.instants += 1
                 summary.passes += instant.passes
             summary.final_ns = last = T
+            if self._stop is not None and self._stop():
+                summary.stopped_early = T < self.until_ns
+                break
             T = next_round_instant([plan.wake.get(n) for n in names], lazy, self.until_ns)
         # Final flush: whoever still holds unhandled (passive or lazy-deferred)
         # messages handles them at their own instants; by the contract that

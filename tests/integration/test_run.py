@@ -8,14 +8,19 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
+from collections import Counter
 from pathlib import Path
 
 import pytest
+import zenoh
 
 from services.config.scenario import load_scenario
 from services.launch import RunFailed, run_scenario
+from services.launch.networked import NetworkOptions
 from services.recorder.mcap_writer import read_recording
+from services.runtime.zenoh_session import ZenohOptions, free_tcp_endpoint
 
 pytestmark = pytest.mark.integration
 
@@ -35,11 +40,15 @@ def small(duration_s: float = 2.0, *extra: str):
     return load_scenario("default", ["plant=spring1d", *extra], duration_s=duration_s)
 
 
-@pytest.mark.parametrize("separate", [False, True], ids=["hosted", "separate"])
-def test_lockstep_recording_identical_to_inprocess(tmp_path: Path, separate: bool) -> None:
+@pytest.mark.parametrize(("separate", "recorder_process"), [(False, False), (True, False),
+                                                          (False, True)],
+                         ids=["hosted", "separate", "recorder-process"])
+def test_lockstep_recording_identical_to_inprocess(tmp_path: Path, separate: bool,
+                                                   recorder_process: bool) -> None:
     s = small(2.0)
     m_ip = run_scenario(s, "inprocess", tmp_path / "ip")
-    m_ls = run_scenario(s, "lockstep", tmp_path / "ls", separate=separate)
+    m_ls = run_scenario(s, "lockstep", tmp_path / "ls", separate=separate,
+                        recorder_process=recorder_process)
     a, b = streams(tmp_path / "ip" / "recording.mcap"), streams(tmp_path / "ls" / "recording.mcap")
     assert set(a) == set(b)
     # truth at the sensor's (50 ms) and robot's (8 ms) instants, the steps between in traces
@@ -55,11 +64,49 @@ def test_lockstep_recording_identical_to_inprocess(tmp_path: Path, separate: boo
     for f in ("recording.mcap", "metrics.json", "force.png"):
         assert (tmp_path / "ls" / f).stat().st_size > 0
     # hosted: the emulated hardware runs in the supervisor, the controller is remote
+    # the launcher records unless asked for the recorder process
     emulator = {"plant.log", "ft_sensor.log", "robot_server.log"} if separate else set()
+    recorder = {"recorder.log"} if recorder_process else set()
     assert {p.name for p in (tmp_path / "ls" / "logs").iterdir()} == {
-        *emulator, "controller.log", "recorder.log"}
+        *emulator, *recorder, "controller.log"}
     # every core still reported its statistics
     assert set(m_ls["services"]) >= {"plant", "ft_sensor", "robot_server", "controller"}
+
+
+@pytest.mark.parametrize("recorder_process", [False, True], ids=["beside", "recorder-process"])
+def test_lockstep_puts_on_zenoh_only_what_another_process_subscribes_to(
+        tmp_path: Path, recorder_process: bool) -> None:
+    """The launcher records; the truth and the joint targets, which no other process
+    consumes, stay in its process (all of it goes out for a recorder process)."""
+    hub = free_tcp_endpoint()
+    seen: Counter[str] = Counter()
+    lock = threading.Lock()
+
+    def count(sample: zenoh.Sample) -> None:
+        with lock:
+            seen[str(sample.key_expr)] += 1
+
+    s = small(1.0)
+    session = zenoh.open(ZenohOptions(mode="peer", listen=(hub,)).to_config())
+    try:
+        sub = session.declare_subscriber("forcehil/default/**", count)
+        m = run_scenario(s, "lockstep", tmp_path, net=NetworkOptions(connect=(hub,)),
+                         recorder_process=recorder_process)
+        sub.undeclare()
+    finally:
+        session.close()
+    assert m["recording_complete"] is True
+    recorded = Counter(r.topic for r in read_recording(tmp_path / "recording.mcap"))
+    pre = "forcehil/default/"
+    # every one recorded, either way
+    assert recorded[pre + "plant/truth"] == sum(1 for t in range(1001) if t % 8 == 0 or t % 50 == 0)
+    assert recorded[pre + "plant/joint_targets"] > 100
+    # what the controller subscribes to goes out, all of it; and what it publishes
+    for k in ("ft/wrench", "robot/state", "robot/command"):
+        assert seen[pre + k] == recorded[pre + k] > 0, k
+    assert seen[pre + "clock/tick"] > 0 and seen[pre + "stats/robot_server"] > 0
+    for k in ("plant/truth", "plant/joint_targets"):
+        assert seen[pre + k] == (recorded[pre + k] if recorder_process else 0), k
 
 
 def test_hosted_lockstep_identical_to_inprocess_pybullet_xmate(tmp_path: Path) -> None:
