@@ -1,15 +1,18 @@
 """Lockstep speed on real scenarios: real-time factor, instants/s and ticks/s.
 
     .venv/bin/python benchmarks/bench_lockstep.py [--repeats 3] [--seconds 10]
-        [--modes hosted,external,separate,inprocess] [--baseline /path/to/other/checkout]
+        [--modes hosted,external,recproc,separate,inprocess]
+        [--baseline /path/to/other/checkout]
         [--only default-spring1d,...]
 
 Each run is ``run_scenario(...)`` in a fresh interpreter (the same supervisor,
 hosts and recorder as ``forcehil run``). Modes, interleaved in every repetition so
 they see the same machine load: ``hosted`` = lockstep as ``forcehil run`` does it
-(plant, ft_sensor, robot_server beside the clock master, controller and recorder
-remote), ``external`` = hosted with the built-in law in an external process that
-speaks only the wire (the swapped-controller path), ``separate`` =
+(plant, ft_sensor, robot_server beside the clock master, which also records;
+the controller remote), ``external`` = hosted with the built-in law in an external
+process that speaks only the wire (the swapped-controller path), ``recproc`` =
+hosted with ``--recorder-process`` (the recorder remote, every message on Zenoh),
+``separate`` =
 ``--separate-processes`` (one process per service), and
 ``inprocess`` = the in-process runtime with the MCAP recorder (the ceiling a
 lockstep run approaches; its wall time is ``run_inprocess`` alone). Lockstep wall
@@ -52,7 +55,7 @@ CASES: dict[str, tuple[str, list[str]]] = {
 HOSTS = ("plant", "ft_sensor", "robot_server", "controller")
 
 
-MODES = ("hosted", "external", "separate", "inprocess")
+MODES = ("hosted", "external", "recproc", "separate", "inprocess")
 #: ``external``: hosted lockstep with the built-in law in a process that speaks only the
 #: wire (tests/support/controllers/builtin_law.py), behind the ExternalController stand-in.
 EXTERNAL_CMD = (f"{sys.executable} "
@@ -100,8 +103,9 @@ def _worker(case: str, seconds: float, out: str, mode: str = "hosted") -> dict[s
         return s
 
     ls.ClockMaster.run = run  # type: ignore[method-assign]
+    kw: dict[str, Any] = {"recorder_process": True} if mode == "recproc" else {}
     run_scenario(s, "lockstep", out, separate=mode == "separate",
-                 controller_cmd=EXTERNAL_CMD if mode == "external" else None)
+                 controller_cmd=EXTERNAL_CMD if mode == "external" else None, **kw)
     summ = captured["summary"]
     stats: dict[str, dict[str, float]] = {}
     from protocol import ServiceStats

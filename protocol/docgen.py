@@ -189,7 +189,13 @@ def render() -> str:
         k = f"forcehil/<rig>/{topic.value}{suffix}"
         parts.append(f"| `{k}` | `{cls.TYPE}` ({cls.__name__}) | {pub} | {sub} |")
     parts += ["", "Liveliness tokens: `forcehil/<rig>/alive/<service>`.", "",
-              f"The recorder answers a Zenoh get on `forcehil/<rig>/{RECORDER_COUNTS}` with a "
+              "In lockstep the launcher hosts the emulated hardware and records in its own "
+              "process (unless `--recorder-process`), so `plant/truth` and "
+              "`plant/joint_targets`, which only the emulated hardware reads, do not go on "
+              "Zenoh then; the controller's inputs, its commands, the clock, `events` and "
+              "`stats/<service>` always do. A controller reads wrench and state only.", "",
+              f"A recorder process (realtime; lockstep with `--recorder-process`) answers a "
+              f"Zenoh get on `forcehil/<rig>/{RECORDER_COUNTS}` with a "
               "MessagePack map `{\"counts\": {key: messages recorded}, \"invalid\": "
               "{key: undecodable payloads}, \"alive\": [services it sees]}` (the launcher "
               "starts a run once the recorder sees every service, and ends it once the "

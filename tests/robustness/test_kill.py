@@ -108,6 +108,13 @@ def test_realtime_kill_mid_contact_watchdog_stops(tmp_path: Path, victim: str) -
 def _frozen_checks(rec: list) -> dict[str, float]:
     """Lockstep: after the kill, simulated time does not run on unattended."""
     cmds = stream(rec, "robot/command")
+    # The recording holds every command the robot server applied (the launcher records
+    # what it hands to the robot): ran_on below counts from the last one really sent.
+    states = [m.message for m in stream(rec, "robot/state")]
+    assert all(isinstance(s, RobotState) for s in states)
+    applied = {s.last_command_seq for s in states} - {-1}
+    recorded = {m.message.seq for m in cmds}
+    assert applied and applied <= recorded, sorted(applied - recorded)
     last_cmd = max(m.message.stamp_ns for m in cmds)
     truths = stream(rec, "plant/truth")
     assert all(isinstance(m.message, GroundTruth) for m in truths)

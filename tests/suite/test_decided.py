@@ -3,7 +3,9 @@ gets the verdict of the same run played to its end."""
 
 from __future__ import annotations
 
+import sys
 import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +14,7 @@ from protocol import Event, WrenchSample
 from services.apps.suite.criterion import contact_losses, decided_rule
 from services.apps.suite.sweeps import run_point
 from services.recorder.decided import DecidedWatch
+from services.recorder.mcap_writer import read_recording
 
 
 def _sample(seq: int, fz: float) -> WrenchSample:
@@ -65,3 +68,53 @@ def test_an_unstable_run_stops_early_with_the_full_run_s_verdict(
     kinds = {r.split()[0] for r in early.verdict["reasons"]}
     assert kinds and kinds <= {r.split()[0] for r in full.verdict["reasons"]}
     assert early.metrics["n_samples"] < full.metrics["n_samples"]  # it did stop there
+
+
+LAW = Path(__file__).resolve().parents[1] / "support" / "controllers" / "builtin_law.py"
+EXTERNAL_LAW = f"{sys.executable} {LAW}"
+RUNTIME_KEYS = ("/clock/", "/stats/", "/events")
+
+
+def _streams(path: Path) -> dict[str, list]:
+    out: dict[str, list] = {}
+    for m in read_recording(path):
+        if not any(x in m.topic for x in RUNTIME_KEYS):
+            out.setdefault(m.topic, []).append(m.message)
+    return out
+
+
+@pytest.mark.integration
+def test_a_decided_lockstep_run_with_an_external_controller_stops_as_in_process(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A suite point with a swapped controller (lockstep) stops at the in-process
+    instant, with its verdict and recording; and its reasons hold for the full run."""
+    overrides = ["plant=spring1d", "links.sensor.delay_ms=120"]
+    ip = run_point("default", overrides, str(tmp_path / "ip"), duration_s=20.0,
+                   keep_recording=True)
+    ls = run_point("default", overrides, str(tmp_path / "ls"), runtime="lockstep",
+                   controller_cmd=EXTERNAL_LAW, duration_s=20.0, keep_recording=True)
+    assert ls.error is None, ls.error
+    t = ls.metrics["stopped_early_at_s"]
+    assert t is not None and t < 19.0
+    assert t == ip.metrics["stopped_early_at_s"]
+    assert ls.verdict == ip.verdict
+    a = _streams(tmp_path / "ip" / "recording.mcap")
+    b = _streams(tmp_path / "ls" / "recording.mcap")
+    assert set(a) == set(b)
+    for k in a:
+        assert a[k] == b[k], k
+    import services.apps.suite.criterion as criterion
+
+    monkeypatch.setattr(criterion, "decided_rule", lambda F_d, c=None: None)
+    full = run_point("default", overrides, str(tmp_path / "full"), runtime="lockstep",
+                     controller_cmd=EXTERNAL_LAW, duration_s=20.0)
+    assert full.error is None, full.error
+    assert full.metrics["stopped_early_at_s"] is None
+    assert ls.verdict["stable"] is full.verdict["stable"] is False
+    assert not ls.verdict["bounded"] and not full.verdict["bounded"]
+    for k in ("stopped", "limit_cycle"):
+        assert full.verdict[k] or not ls.verdict[k], k
+    kinds = {r.split()[0] for r in ls.verdict["reasons"]}
+    assert kinds and kinds <= {r.split()[0] for r in full.verdict["reasons"]}
+    assert ls.metrics["n_samples"] < full.metrics["n_samples"]
