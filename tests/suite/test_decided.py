@@ -12,7 +12,7 @@ import pytest
 
 from protocol import Event, WrenchSample
 from services.apps.suite.criterion import contact_losses, decided_rule
-from services.apps.suite.sweeps import run_point
+from services.apps.suite.sweeps import PointResult, run_point
 from services.recorder.decided import DecidedWatch
 from services.recorder.mcap_writer import read_recording
 
@@ -55,13 +55,17 @@ def test_an_unstable_run_stops_early_with_the_full_run_s_verdict(
     monkeypatch.setattr(criterion, "decided_rule", lambda F_d, c=None: None)
     with tempfile.TemporaryDirectory() as d:
         full = run_point("default", overrides, d, duration_s=20.0)
-    assert full.metrics["stopped_early_at_s"] is None
     t = early.metrics["stopped_early_at_s"]
     assert t is not None and t < 19.0
+    _full_run_agrees(early, full)
+
+
+def _full_run_agrees(early: PointResult, full: PointResult) -> None:
+    """What decided the early run holds for the full run too (peak, stops and losses
+    only grow); the full run may add what happens later (more bouncing, the steady
+    window), which the early one does not report."""
+    assert full.metrics["stopped_early_at_s"] is None
     assert early.verdict["stable"] is full.verdict["stable"] is False
-    # What decided the early run holds for the full run too (peak, stops and losses
-    # only grow); the full run may add what happens later (more bouncing, the
-    # steady window), which the early one does not report.
     assert not early.verdict["bounded"] and not full.verdict["bounded"]
     for k in ("stopped", "limit_cycle"):
         assert full.verdict[k] or not early.verdict[k], k
@@ -110,11 +114,4 @@ def test_a_decided_lockstep_run_with_an_external_controller_stops_as_in_process(
     full = run_point("default", overrides, str(tmp_path / "full"), runtime="lockstep",
                      controller_cmd=EXTERNAL_LAW, duration_s=20.0)
     assert full.error is None, full.error
-    assert full.metrics["stopped_early_at_s"] is None
-    assert ls.verdict["stable"] is full.verdict["stable"] is False
-    assert not ls.verdict["bounded"] and not full.verdict["bounded"]
-    for k in ("stopped", "limit_cycle"):
-        assert full.verdict[k] or not ls.verdict[k], k
-    kinds = {r.split()[0] for r in ls.verdict["reasons"]}
-    assert kinds and kinds <= {r.split()[0] for r in full.verdict["reasons"]}
-    assert ls.metrics["n_samples"] < full.metrics["n_samples"]
+    _full_run_agrees(ls, full)
