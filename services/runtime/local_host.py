@@ -30,9 +30,6 @@ class _LocalServiceHost(LockstepHost):
     """A host whose core's messages also go, in memory, to the cores hosted beside it
     (and to the recording beside the master, if there is one)."""
 
-    #: Toward other processes only: this process has every message in memory.
-    destination = zenoh.Locality.REMOTE
-
     def __init__(self, core: ServiceCore, session: zenoh.Session, options: HostOptions) -> None:
         super().__init__(core, session, options)
         #: topic -> inboxes of the other local hosts that consume it
@@ -224,8 +221,9 @@ def local_hosts(cores: Sequence[ServiceCore], session: zenoh.Session,
 
     ``options(core)`` gives each one's :class:`HostOptions`. An input some other
     core here produces is delivered in memory and not subscribed. ``record`` sees
-    every message they publish, in publish order; ``tap`` every payload they receive
-    from other processes; ``wire``: the topics they put on Zenoh (None: all).
+    every message they publish, in publish order (and then this session's own
+    subscribers get none of them); ``tap`` every payload they receive from other
+    processes; ``wire``: the topics they put on Zenoh (None: all).
     """
     outputs = {c.name: {Topic(t) for t in c.outputs} for c in cores}
     hosts: list[LocalHost] = []
@@ -234,6 +232,9 @@ def local_hosts(cores: Sequence[ServiceCore], session: zenoh.Session,
                      if not any(Topic(t) in outs for n, outs in outputs.items() if n != c.name)]
         h = LocalHost(c, session, options(c), subscribe)
         h.host.record, h.host.wire, h.tap = record, wire, tap
+        if record is not None:
+            # Toward other processes only: this process gets every message from ``record``.
+            h.host.destination = zenoh.Locality.REMOTE
         hosts.append(h)
     for h in hosts:
         for other in hosts:

@@ -56,7 +56,8 @@ def test_pi_node_holds_force_in_lockstep_and_three_runs_are_identical(tmp_path: 
     m = _metrics(tmp_path / "r0")
     assert m["recording_complete"] is True
     assert abs(m["mean_force_N"] - m["F_d_N"]) <= 0.2, m
-    assert m["service_exit_codes"] == {"recorder": 0, "controller": 0, "ros2_node": 0}
+    # lockstep: the launcher records (no recorder process)
+    assert m["service_exit_codes"] == {"controller": 0, "ros2_node": 0}
     k = "forcehil/default"
     assert len(runs[0][f"{k}/robot/command"]) == len(runs[0][f"{k}/ft/wrench"]) > 100
     for other in runs[1:]:
