@@ -40,7 +40,7 @@ from protocol import DecodeError, Event, Message, Topic, WrenchSample, decode, k
 from services.assembly import build_core
 from services.config.scenario import Scenario
 from services.controller.core import ControllerCore
-from services.core import EMULATOR_CORES, EMULATOR_PROCESS
+from services.core import EMULATOR_CORES, EMULATOR_PROCESS, SERVICE_ORDER
 from services.launch.children import ServiceProcess, group_alive, spawn, stop_all
 from services.launch.control import (
     publish_start,
@@ -230,9 +230,12 @@ class _Rig:
         sink = RecorderSink.open(self.out / "recording.mcap", rig=self.s.rig,
                                  metadata=run_metadata(self.s, self.runtime, 0))
         self.beside = BesideRecording(sink)
-        # Hosted, the command key's consumer (the robot server's host, or a swapped
-        # controller's stand-in) hands every command to the recording itself.
-        skip = [key(self.s.rig, Topic.COMMAND)] if self.hosted else []
+        # Keys a consumer here subscribes to itself reach the recording from that
+        # consumer, before it acts on them: hosted, the commands (the robot server's
+        # host, or a swapped controller's stand-in); always, the StepDones (the master).
+        skip = [key(self.s.rig, Topic.CLOCK_DONE, n) for n in SERVICE_ORDER]
+        if self.hosted:
+            skip.append(key(self.s.rig, Topic.COMMAND))
         self.beside.subscribe(self.session, self.s.rig, skip)
 
     def close_beside(self, stop_ns: int | None) -> None:
@@ -374,6 +377,7 @@ class _Rig:
         master = ClockMaster(self.session, self.s.rig, specs, self.s.duration_ns,
                              start_timeout_s=120.0, local=local,
                              record=self.beside.sink if self.beside is not None else None,
+                             tap=self.beside.tap if self.beside is not None else None,
                              stop=self.watch.decided if self.watch is not None else None)
         summary = self.summary = self._drive(master, local)
         published: dict[str, int] = {}

@@ -74,7 +74,8 @@ class ClockMaster:
     after publishing an ``Event(kind="run_failed")``.
 
     record: ``record(key, message, b"")`` sees every message the master itself
-    sends (ticks, ``run_failed``): the recording beside it. stop: asked after every
+    sends (ticks, ``run_failed``): the recording beside it; tap: ``tap(key,
+    payload)`` every remote ``StepDone`` before the plan goes on. stop: asked after every
     instant, as :func:`~services.runtime.inprocess.run_inprocess` asks it; True ends
     the run there (the final flush and the stop tick still follow), with
     ``summary.stopped_early`` set.
@@ -87,6 +88,7 @@ class ClockMaster:
                  max_passes: int = DEFAULT_MAX_PASSES,
                  local: Sequence[InProcessParticipant] = (),
                  record: Sink | None = None,
+                 tap: Callable[[str, bytes], None] | None = None,
                  stop: Callable[[], bool] | None = None) -> None:
         validate_rig(rig)
         names = [p.name for p in participants] + [lp.spec.name for lp in local]
@@ -113,6 +115,7 @@ class ClockMaster:
         self.start_timeout_s = start_timeout_s
         self.max_passes = max_passes
         self._record = record
+        self._tap = tap
         self._stop = stop
         self._tick_key = key(rig, Topic.CLOCK_TICK)
         self._cond = threading.Condition()
@@ -139,8 +142,11 @@ class ClockMaster:
 
     # -- zenoh callbacks ----------------------------------------------------------
     def _on_done(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        if self._tap is not None:
+            self._tap(str(sample.key_expr), payload)
         try:
-            d = decode(sample.payload.to_bytes(), StepDone)
+            d = decode(payload, StepDone)
         except ValueError as exc:  # DecodeError: say so, the round will then time out
             with self._cond:
                 self._bad.append(f"{sample.key_expr}: {exc}")
