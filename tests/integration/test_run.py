@@ -263,8 +263,10 @@ def test_a_swapped_controller_gets_the_task_and_its_own_exit_status(tmp_path: Pa
 
 def test_sigterm_to_the_launcher_stops_every_child(tmp_path: Path) -> None:
     """`kill PID` / `timeout` clean up like Ctrl-C: children live in their own sessions."""
+    # --recorder-process: two children (recorder, controller), not only the controller
     cmd = [sys.executable, "-m", "services.apps.cli", "run", "default", "--runtime", "lockstep",
-           "--set", "plant=spring1d", "--duration", "120", "--out", str(tmp_path), "--quiet"]
+           "--set", "plant=spring1d", "--duration", "120", "--out", str(tmp_path), "--quiet",
+           "--recorder-process"]
     launcher = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         kids: list[int] = []
