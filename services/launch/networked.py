@@ -26,17 +26,16 @@ from __future__ import annotations
 import contextlib
 import os
 import subprocess
-import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from collections.abc import Sequence
+from dataclasses import asdict
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import zenoh
 
-from protocol import DecodeError, Event, Message, Topic, WrenchSample, decode, key, rig_key
+from protocol import Topic, key, rig_key
 from services.assembly import build_core
 from services.config.scenario import Scenario
 from services.controller.core import ControllerCore
@@ -50,7 +49,9 @@ from services.launch.control import (
 )
 from services.launch.environment import child_command, controller_env, role_env
 from services.launch.errors import RunFailed
+from services.launch.progress import Progress
 from services.launch.supervise import CONTROLLER_GRACE_S
+from services.launch.topology import NetworkOptions, topology
 from services.recorder.beside import BesideRecording, fan_out
 from services.recorder.decided import DecidedRule, DecidedWatch
 from services.recorder.outputs import RecorderSink, finish_run, run_metadata
@@ -63,49 +64,10 @@ from services.runtime.lockstep import ClockMaster, LockstepSummary
 from services.runtime.participants import InProcessParticipant, LockstepError, spec_of
 from services.runtime.zenoh_session import (
     LivelinessWatcher,
-    ZenohOptions,
-    any_port_endpoint,
-    free_tcp_endpoint,
     open_session,
 )
 
 __all__ = ["NetworkOptions", "participant_specs", "run_networked"]
-
-
-@dataclass(frozen=True)
-class NetworkOptions:
-    """The user's Zenoh topology for a run (``--mode --connect --listen --cfg``).
-
-    Empty (the default): every process is a peer listening on its own loopback
-    port and connecting to the launcher's. ``connect`` or ``mode="client"``
-    (a router, other hosts) replace that; ``cfg_file`` reaches every child.
-    """
-
-    mode: Literal["peer", "client", "router"] | None = None
-    connect: tuple[str, ...] = ()
-    listen: tuple[str, ...] = ()
-    cfg_file: str | None = None
-
-
-@dataclass(frozen=True)
-class _Topology:
-    launcher: ZenohOptions
-    child_mode: str
-    connect: tuple[str, ...]
-    listen_for: Callable[[], str | None]
-
-
-def _topology(net: NetworkOptions) -> _Topology:
-    if net.connect or net.mode == "client":
-        mode = net.mode or "peer"
-        listen: Callable[[], str | None] = (
-            (lambda: None) if mode == "client" else any_port_endpoint)
-        return _Topology(ZenohOptions(mode=mode, connect=net.connect,  # type: ignore[arg-type]
-                                      listen=net.listen, cfg_file=net.cfg_file),
-                         mode, net.connect, listen)
-    ep = free_tcp_endpoint()
-    return _Topology(ZenohOptions(mode="peer", connect=(ep,), listen=(ep,),
-                                  cfg_file=net.cfg_file), "peer", (ep,), any_port_endpoint)
 
 
 def participant_specs(with_controller: bool) -> list[Any]:
@@ -120,65 +82,11 @@ def participant_specs(with_controller: bool) -> list[Any]:
     return [spec_of(c) for c in classes]
 
 
-class _Progress:
-    """One status line on a terminal: simulated time, wall time, current force."""
-
-    def __init__(self, s: Scenario, enabled: bool) -> None:
-        self.s = s
-        self.enabled = enabled and sys.stderr.isatty()
-        self.t_wall0 = time.monotonic()
-        self.sim_s = 0.0
-        self.force_N = float("nan")
-        self.events: list[Event] = []
-        self._last_print = 0.0
-        self._lock = threading.Lock()
-
-    def on_wrench(self, sample: Any) -> None:
-        try:
-            m = decode(sample.payload.to_bytes(), WrenchSample)
-        except DecodeError:
-            return
-        with self._lock:
-            self.sim_s = m.sample_ns / 1e9
-            self.force_N = -m.force_N[2]
-
-    def on_event(self, sample: Any) -> None:
-        try:
-            m = decode(sample.payload.to_bytes(), Event)
-        except DecodeError:
-            return
-        with self._lock:
-            self.events.append(m)
-
-    def see(self, _key: str, m: Message, _data: bytes) -> None:
-        """The same, for a message handed over in memory (a runtime's sink)."""
-        if isinstance(m, WrenchSample):
-            with self._lock:
-                self.sim_s = m.sample_ns / 1e9
-                self.force_N = -m.force_N[2]
-        elif isinstance(m, Event):
-            with self._lock:
-                self.events.append(m)
-
-    def show(self, final: bool = False) -> None:
-        if not self.enabled:
-            return
-        now = time.monotonic()
-        if not final and now - self._last_print < 0.5:
-            return
-        self._last_print = now
-        with self._lock:
-            line = (f"\r{self.s.name}: sim {self.sim_s:6.1f}/{self.s.duration_s:g} s  "
-                    f"wall {now - self.t_wall0:6.1f} s  force {self.force_N:6.2f} N")
-        sys.stderr.write(line + ("\n" if final else ""))
-        sys.stderr.flush()
-
-
 class _Rig:
     """One networked run in progress: its children, its session, its liveliness view."""
 
     def __init__(self, s: Scenario, runtime: str, out: Path, controller_cmd: str | None,
-                 net: NetworkOptions, separate: bool, progress: _Progress,
+                 net: NetworkOptions, separate: bool, progress: Progress,
                  shared: bool = False, ros2_cmd: str | None = None,
                  recorder_process: bool = False, decided: DecidedRule | None = None) -> None:
         self.s = s
@@ -191,7 +99,7 @@ class _Rig:
         self.controller_cmd = controller_cmd
         self.external = controller_cmd is not None
         self.net = net
-        self.topo = _topology(net)
+        self.topo = topology(net)
         self.hosted = runtime == "lockstep" and not separate
         #: the recorder as a process of its own (realtime always); else the recording
         #: is made in this process (lockstep), ``beside``
@@ -533,7 +441,7 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
         raise RunFailed("--separate-processes with --controller: a swapped controller runs "
                         "against the hosted emulator (the default lockstep), which delivers "
                         "its replies at the instants the built-in controller's would be")
-    progress = _Progress(s, not quiet)
+    progress = Progress(s, not quiet)
     rig = _Rig(s, runtime, out, controller_cmd, net or NetworkOptions(), separate, progress,
                shared, ros2_cmd, recorder_process, decided)
     t_start = time.monotonic()
