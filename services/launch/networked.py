@@ -29,7 +29,6 @@ import subprocess
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -40,15 +39,9 @@ from services.assembly import build_core
 from services.config.scenario import Scenario
 from services.controller.core import ControllerCore
 from services.core import EMULATOR_CORES, EMULATOR_PROCESS, SERVICE_ORDER
-from services.launch.children import (
-    ServiceProcess,
-    group_alive,
-    group_schedstat,
-    spawn,
-    stop_all,
-)
+from services.launch import realtime_run
+from services.launch.children import ServiceProcess, group_alive, spawn, stop_all
 from services.launch.control import (
-    publish_start,
     publish_stop,
     wait_recorder_quiet,
     wait_recorder_sees,
@@ -62,7 +55,6 @@ from services.recorder.beside import BesideRecording, fan_out
 from services.recorder.decided import DecidedRule, DecidedWatch
 from services.recorder.outputs import RecorderSink, finish_run, run_metadata
 from services.ros2 import BRIDGE_TOKEN, NODE_PROCESS, bridge_command
-from services.runtime import machine_probe
 from services.runtime.external import ControllerSilent, ExternalController
 from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S, HostOptions
 from services.runtime.local_host import LocalHost, local_hosts
@@ -73,7 +65,6 @@ from services.runtime.zenoh_session import (
     ENV_BLOCK_ZIDS,
     ENV_ZID,
     LivelinessWatcher,
-    new_zid,
     open_session,
 )
 
@@ -141,10 +132,7 @@ class _Rig:
         #: emulated hardware); puts toward them block, toward others (a controller) drop
         #: (zenoh_session.rig_qos). Not with the user's own topology: through a router
         #: the egress face is the router's, not the recorder's.
-        self.zids: dict[str, str] = {}
-        if runtime == "realtime" and not (net.connect or net.mode in ("client", "router")):
-            rig_procs = ["recorder", *([EMULATOR_PROCESS] if self.shared else EMULATOR_CORES)]
-            self.zids = {n: new_zid() for n in rig_procs}
+        self.zids = realtime_run.rig_zids(runtime, net, self.shared)
         # the children the launcher starts from this build (not the user's controller)
         self.names = ([] if self.hosted else list(EMULATOR_CORES)) + \
             ([] if self.external else ["controller"])
@@ -382,69 +370,7 @@ class _Rig:
 
     # -- realtime -----------------------------------------------------------------------
     def run_realtime(self) -> None:
-        names = [*self.names, "recorder"] + (["controller"] if self.external else [])
-        if not self.wait_alive(names, 120.0):
-            self.check_children()
-            missing = sorted(set(names) - self.watcher.alive())
-            raise RunFailed(f"services {missing} not alive within 120 s")
-        self.recorder_sees([n for n in names if n != "recorder"])
-        # What the machine allows meanwhile, measured beside the rig (the run's warnings).
-        probe = machine_probe.start_beside(self.s.duration_s)
-        ctl = next((p for p in self.procs if p.name == "controller"), None) \
-            if self.external else None
-        ctl0 = group_schedstat(ctl.popen.pid) if ctl is not None else None
-        t0 = publish_start(self.session, self.s)
-        end = t0 + self.s.duration_ns
-        death: str | None = None
-        while time.monotonic_ns() < end and death is None:  # bounded by the run's end
-            time.sleep(0.05)
-            self.progress.show()
-            try:
-                self.check_children()
-            except RunFailed as exc:
-                death = str(exc)
-            # Hosts end themselves at until_ns; only an earlier loss is a death.
-            lost = [n for n in names if n not in self.watcher.alive()]
-            if death is None and lost and time.monotonic_ns() < end - 200_000_000:
-                death = f"service {', '.join(lost)} died during the run"
-        if ctl is not None and ctl0 is not None:
-            ctl1 = group_schedstat(ctl.popen.pid)
-            if ctl1 is not None:  # what the swapped controller got from the OS meanwhile
-                self.controller_sched = {
-                    "cpu_s": (ctl1[0] - ctl0[0]) / 1e9, "runqueue_s": (ctl1[1] - ctl0[1]) / 1e9,
-                    "span_s": self.s.duration_s}
-        result = machine_probe.collect(probe)
-        self.machine = asdict(result) if result is not None else None
-        if death is not None:
-            self._hold_after_death(end)
-            raise RunFailed(death)
-        # Hosts stop themselves at until_ns; give them a moment to flush stats.
-        for p in self.procs:
-            if p.name not in ("recorder", "controller"):
-                with contextlib.suppress(subprocess.TimeoutExpired):
-                    p.popen.wait(timeout=5.0)
-
-    def _hold_after_death(self, end_ns: int) -> None:
-        """Realtime, after a service died: keep the rest of the rig running (bounded).
-
-        Tearing everything down at once would hide what the robot does about the
-        loss: the robot server's watchdog (at most ``max_watchdog_ms``) and stop
-        ramp need real time to act, and the recorder to capture it. So the
-        survivors run on for the longest watchdog plus a margin (never past the
-        run's end), then the recorder is asked to close the file cleanly (footer)
-        before the run fails.
-        """
-        grace_ns = round(self.s.robot.server.max_watchdog_ms * 1e6) + 500_000_000
-        until = min(time.monotonic_ns() + grace_ns, end_ns)
-        while time.monotonic_ns() < until:  # bounded by `until`
-            time.sleep(0.05)
-        rec = self.recorder()
-        if rec is None or not rec.alive():
-            return
-        wait_recorder_quiet(self.session, self.s, timeout_s=3.0)
-        publish_stop(self.session, self.s)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            rec.popen.wait(timeout=10.0)
+        realtime_run.run(self)
 
     # -- the end ------------------------------------------------------------------------
     def _close_beside(self, expected: dict[str, int]) -> str | None:
