@@ -23,6 +23,7 @@ from tests.support.ros2.netns import (
     forcehil_in_netns,
     forcehil_in_netns_together,
     node_cmd,
+    pytest_in_netns,
     require_ros2,
 )
 from tests.support.tools import require
@@ -210,3 +211,34 @@ def test_check_controller_with_a_ros2_node(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stdout + r.stderr[-2000:]
     assert "PASS uses sample_ns for time" in r.stdout
     assert "PASS answers every sample (restart)" in r.stdout
+
+
+PLUGIN_USER_TESTS = """
+import json
+
+def test_holds_force(forcehil_rig):
+    r = forcehil_rig.run(latency_sensor_ms=20)
+    assert r.stable, r.verdict
+    m = json.loads((r.out_dir / "metrics.json").read_text())
+    assert abs(m["mean_force_N"] - m["F_d_N"]) <= 0.2, m
+    # the bridge with the user's node beside it was the controller (the launcher ends
+    # both when the run is over: they are one process group)
+    assert "pi_force_node.py" in m["controller_cmd"], m["controller_cmd"]
+    assert m["recording_complete"] is True
+
+def test_a_false_claim_fails(forcehil_rig):
+    assert not forcehil_rig.run(latency_sensor_ms=20).stable
+"""
+
+
+def test_the_pytest_plugin_runs_a_ros2_node(tmp_path: Path) -> None:
+    # A user's test file, run by pytest with the plugin (its entry point) and the node
+    # behind the bridge: the suite's run_point in lockstep, as `suite --ros2-controller`.
+    user = tmp_path / "test_user_rig.py"
+    user.write_text(PLUGIN_USER_TESTS)
+    r = pytest_in_netns(["-q", "-p", "no:cacheprovider", "--rootdir", str(tmp_path),
+                         "--forcehil-ros2-controller", node_cmd(PI),
+                         "--forcehil-duration", DURATION, str(user)])
+    out = r.stdout + r.stderr[-2000:]
+    assert "1 failed, 1 passed" in r.stdout, out
+    assert "test_a_false_claim_fails" in r.stdout, out

@@ -42,12 +42,13 @@ def node_cmd(name: str, *params: str) -> str:
     return f"{sys.executable} {NODES / name}{ros_args}"
 
 
-def _netns_popen(args: Sequence[str]) -> subprocess.Popen[str]:
+def _netns_popen(args: Sequence[str], module: str = "services.apps.cli"
+                 ) -> subprocess.Popen[str]:
     env = dict(os.environ)
     env.update({"ROS_DOMAIN_ID": str(random.SystemRandom().randint(1, 101)),
                 "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"})
     argv = ["unshare", "-n", "sh", "-c", 'ip link set lo up && exec "$@"', "sh",
-            sys.executable, "-m", "services.apps.cli", *args]
+            sys.executable, "-m", module, *args]
     return subprocess.Popen(argv, cwd=REPO, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
 
@@ -59,6 +60,13 @@ def forcehil_in_netns(args: Sequence[str], timeout_s: float = 240.0
     return done
 
 
+def pytest_in_netns(args: Sequence[str], timeout_s: float = 240.0
+                    ) -> subprocess.CompletedProcess[str]:
+    """``python -m pytest ARGS`` in a fresh network namespace (a user's own test file
+    with the forcehil plugin), bounded as :func:`forcehil_in_netns_together`."""
+    return _wait_all([_netns_popen(args, "pytest")], timeout_s)[0]
+
+
 def forcehil_in_netns_together(runs: Sequence[Sequence[str]], timeout_s: float = 240.0
                                ) -> list[subprocess.CompletedProcess[str]]:
     """Several ``forcehil ARGS`` at once, each in a namespace of its own (its own ``lo``,
@@ -66,7 +74,11 @@ def forcehil_in_netns_together(runs: Sequence[Sequence[str]], timeout_s: float =
     in the order given. Every one is waited for within ``timeout_s`` in all; on a timeout
     (or any error) the ones still running get SIGTERM (the launcher then stops its
     children), SIGKILL 15 s later, by their PIDs, and it raises."""
-    procs = [_netns_popen(a) for a in runs]
+    return _wait_all([_netns_popen(a) for a in runs], timeout_s)
+
+
+def _wait_all(procs: list[subprocess.Popen[str]], timeout_s: float
+              ) -> list[subprocess.CompletedProcess[str]]:
     deadline = time.monotonic() + timeout_s
     out: list[subprocess.CompletedProcess[str]] = []
     try:
