@@ -29,7 +29,12 @@ PER_KEY = 10_000
 N_REJECTED_CMD = 2_000
 RATE_PER_S = 4_000  # bounded: the 2-core VM must still run the rig in real time
 KEYS = (Topic.JOINT_TARGETS, Topic.TRUTH, Topic.COMMAND, Topic.WRENCH, Topic.ROBOT_STATE)
-DURATION_S = 17.0
+#: The fuzz takes 13 s at RATE_PER_S on a quiet machine and up to 17 s on a loaded one
+#: (measured: two busy processes beside the run); the rig then still has messages in
+#: its hosts' inboxes and in Zenoh. FUZZ_MARGIN_S of run after the last put lets every
+#: one of them be handled, and counted, before the run ends.
+DURATION_S = 27.0
+FUZZ_MARGIN_S = 5.0
 
 
 def _real_payloads() -> dict[str, list[bytes]]:
@@ -89,7 +94,7 @@ def test_fuzz_every_input_of_a_running_rig(tmp_path: Path) -> None:
         run.close()
     assert rc == 0, run.stderr[-3000:]
     print(f"fuzzing took {fuzz_s:.1f} s, ended at rig time {t_end_fuzz / 1e9:.2f} s")
-    assert t_end_fuzz < (DURATION_S - 1.0) * 1e9, "fuzzing ran into the end of the run"
+    assert t_end_fuzz < (DURATION_S - FUZZ_MARGIN_S) * 1e9, "fuzzing ran into the end of the run"
     rec = read_recording(tmp_path / "recording.mcap")
     assert not rec.truncated
 
