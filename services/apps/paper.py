@@ -97,6 +97,7 @@ def case_metrics(s: Scenario, m: Mapping[str, Any], *, wall_s: float | None = No
         max_basis="peak" if group == 2 else "steady",
         wall_s=wall_s if wall_s is not None else m.get("wall_s"), rtf=m.get("rtf"), error=error,
         worker=worker, stopped_early_at_s=m.get("stopped_early_at_s"),
+        stopped_early_why=m.get("stopped_early_why"),
     )
 
 
@@ -276,6 +277,11 @@ def _to_json(run: PaperRun) -> dict[str, Any]:
     }
 
 
+def _decided_label(why: str | None) -> str:
+    """services/recorder/decided.py's reason, as the table says it."""
+    return {"peak": "peak > 3 F_d", None: "decided"}.get(why, str(why).replace("_", " "))
+
+
 def render_markdown(run: PaperRun) -> str:
     """The report: per-case table, claim verdicts, targets, figures, wall time."""
     lines = [
@@ -286,7 +292,9 @@ def render_markdown(run: PaperRun) -> str:
         f"total wall time {run.wall_s:.1f} s.", "",
         "Ours: eq. 34 over t ≥ steady_from_s (mean, std, max) and the whole-run peak. The "
         "paper's F_pmax is compared with our peak in Group 2 (its contact overshoot) and with "
-        "our in-window max in Groups 3-4 (marked *).", "",
+        "our in-window max in Groups 3-4 (marked *). A case that is unstable beyond doubt "
+        "(a peak above 3 F_d, a protective stop, a second contact loss) ends there, "
+        "and its peak is the peak up to then.", "",
         "| case | law | k_e (N/m) | mean ours / paper (Δ) | std ours / paper (Δ) | "
         "max ours / paper (Δ) | peak (t) | wall s |",
         "|---|---|---|---|---|---|---|---|",
@@ -300,6 +308,14 @@ def render_markdown(run: PaperRun) -> str:
         if c.error:
             lines.append(f"| {c.name} | {_law_label(c.controller)} | {c.k_e_N_per_m:g} | "
                          f"failed: {c.error} | | | | {fmt(c.wall_s, 1)} |")
+            continue
+        if c.stopped_early_at_s is not None:
+            # No window statistics to show: a blank would read as a missing number.
+            lines.append(
+                f"| {c.name} | {_law_label(c.controller)} | {c.k_e_N_per_m:g} | "
+                f"unstable ({_decided_label(c.stopped_early_why)}): the run ended at "
+                f"{c.stopped_early_at_s:.2f} s, before its window | | | {fmt(c.peak_N)} "
+                f"({fmt(c.peak_time_s, 1)} s) | {fmt(c.wall_s, 1)} |")
             continue
         star = "*" if c.max_basis == "steady" and c.paper_max_N is not None else ""
         lines.append(

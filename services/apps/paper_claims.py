@@ -88,6 +88,8 @@ class CaseMetrics:
     #: The case was unstable beyond doubt (services/recorder/decided.py) and ended
     #: then (simulated s); None: it ran its full length.
     stopped_early_at_s: float | None = None
+    #: What decided it: "peak" (> 3 F_d), "protective_stop", "contact lost 2 times", ...
+    stopped_early_why: str | None = None
 
     @property
     def compared_max_N(self) -> float | None:

@@ -125,3 +125,18 @@ def test_cases_are_reported_in_the_papers_order() -> None:
     assert [m.name for m in sorted(ms, key=_paper_order)] == [
         "group1_sponge_ese", "group1_sponge_vts", "group3_flat", "group3_slope",
         "group3_curved", "group4_flat_nvts", "group4_flat_impc"]
+
+
+def test_a_case_that_stopped_early_says_so_in_the_table() -> None:
+    from services.apps.paper import PaperRun, render_markdown
+    stopped = dataclasses.replace(
+        _m("g1aese", 1, "a", "ese", 0.0, 0.0, 31.34, peak_t=31.3),
+        mean_N=None, std_N=None, max_N=None, stopped_early_at_s=31.301,
+        stopped_early_why="peak")
+    full = _m("g1anvts", 1, "a", "nvts", 9.91, 0.78, 16.86)
+    md = render_markdown(PaperRun(cases=[stopped, full], claims=[], targets=[], figures=[],
+                                  wall_s=1.0, runtime="inprocess", jobs=1, command="x"))
+    row = next(ln for ln in md.splitlines() if ln.startswith("| g1aese "))
+    assert "unstable (peak > 3 F_d): the run ended at 31.30 s" in row
+    assert "31.34 (31.3 s)" in row
+    assert "unstable" not in next(ln for ln in md.splitlines() if ln.startswith("| g1anvts "))
