@@ -7,7 +7,7 @@ suite's stability criterion and its decided-run early stop, in-process, one run 
 time. Only this axis is run (the suite also sweeps and bisects the others).
 
     .venv/bin/python benchmarks/critical_latency.py [--scenario default --scenario group3_flat]
-        [--full] [--rows out/critical_latency.jsonl]
+        [--full] [--plant mujoco] [--rows out/critical_latency.jsonl]
 
 ``--full`` uses the suite's full grid (resolution 2 ms), the default its ``--quick``
 grid (seeds 1, 50, 200 ms; resolution 16 ms; at most 5 probes per bracket). Each
@@ -71,6 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--scenario", action="append", default=[])
     ap.add_argument("--full", action="store_true", help="the suite's full grid")
+    ap.add_argument("--plant", action="append", choices=PLANTS, default=[],
+                    help="run only this plant (repeatable; default both): two processes, "
+                         "one plant each, use both cores")
     ap.add_argument("--rows", default="out/critical_latency.jsonl")
     ap.add_argument("--table", action="store_true", help="print the table of --rows only")
     args = ap.parse_args(argv)
@@ -85,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
             by[(r["scenario"], r["plant"], r["grid"])] = r
     if not args.table:
         for s in scenarios:
-            for p in PLANTS:
+            for p in args.plant or PLANTS:
                 if (s, p, grid) in by:
                     continue
                 r = critical_latency(s, p, full=args.full)
