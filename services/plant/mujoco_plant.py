@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import math
 import operator
-import xml.etree.ElementTree as ET
 from itertools import repeat
 from operator import add, mul
 
@@ -53,6 +52,8 @@ except ImportError as _exc:  # the extra is optional; the scenario check says so
         "(scripts/setup.sh installs it)"
     ) from _exc
 
+from services.plant.mujoco_model import compile_model, drive_bounds, urdf_limits
+
 __all__ = ["SLIP_EPS_M_S", "MuJoCoPlant"]
 
 #: Slip speed below which Coulomb friction is proportional to it (m/s): keeps the
@@ -67,25 +68,11 @@ Wrench = tuple[float, float, float, float, float, float]
 _ZERO3 = (0.0, 0.0, 0.0)
 
 # Offsets in sensordata after the 2 n joint values (q, qdot): the
-# frame sensors in the order _compile adds them.
+# frame sensors in the order mujoco_model.compile_model adds them.
 _TIP, _TIP_V, _TIP_W = 0, 3, 6
 _TCP, _TCP_QUAT, _TCP_V, _TCP_W = 9, 12, 16, 19
 _SENSOR, _SENSOR_X, _SENSOR_Y, _SENSOR_Z = 22, 25, 28, 31
 _TOOL_COM = 34
-
-
-def _urdf_limits(path: str, names: tuple[str, ...]) -> np.ndarray:
-    """(lower, upper, effort, velocity) per joint from the URDF's <limit> tags
-    (MuJoCo does not import the velocity limits)."""
-    # Direct children only: a <transmission> names its joint in a <joint> of its own.
-    joints = {j.get("name"): j for j in ET.parse(path).getroot().findall("joint")}
-    rows = []
-    for n in names:
-        lim = joints[n].find("limit") if n in joints else None
-        if lim is None:
-            raise ValueError(f"URDF {path}: joint {n!r} has no <limit>")
-        rows.append([float(lim.get(k, "0")) for k in ("lower", "upper", "effort", "velocity")])
-    return np.array(rows).T
 
 
 class MuJoCoPlant(ArmPlant):
@@ -112,76 +99,15 @@ class MuJoCoPlant(ArmPlant):
     ):
         super().__init__(robot, environment, config, rng)
         config = self.config
-        self.lower, self.upper, self.effort_limit, self.velocity_limit = _urdf_limits(
+        self.lower, self.upper, self.effort_limit, self.velocity_limit = urdf_limits(
             robot.urdf_path, robot.joint_names)
         self.surface = surface_frame(robot, self.kin, environment, config)
-        self.model = self._compile()
+        self.model = compile_model(robot, config, self._dt, self.lower, self.upper)
+        self._tool_body = self.model.body(robot.tool_link).id
         self.data = mujoco.MjData(self.model)
         self._set_up_state(initial_q(robot, self.kin, self.surface, config))
 
     # -- set-up -------------------------------------------------------------------
-    def _compile(self) -> mujoco.MjModel:
-        robot, cfg = self.robot, self.config
-        spec = mujoco.MjSpec.from_file(robot.urdf_path)
-        spec.compiler.fusestatic = False  # keep ft_sensor, tool, tool_tcp as bodies
-        spec.compiler.discardvisual = False
-        spec.option.timestep = self._dt
-        # Semi-implicit Euler: v' = v + dt a, q' = q + dt v', the step the drive's
-        # torque is solved for (see step()); URDF damping, if any, stays explicit.
-        spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
-        spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
-        spec.option.gravity = [0.0, 0.0, -9.81 if cfg.gravity else 0.0]
-        # The surface is the penalty contact below; no MuJoCo contact at all (and no
-        # collision meshes to load: every inertial comes from the URDF).
-        spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
-        for g in list(spec.geoms):
-            spec.delete(g)
-        for mesh in list(spec.meshes):
-            spec.delete(mesh)
-        # Joint limits as stiff as the step allows (MuJoCo's default is a 20 ms
-        # spring-damper; PyBullet's limit is a hard constraint), at the URDF's range.
-        joints = {j.name: j for j in spec.joints}
-        for i, name in enumerate(robot.joint_names):
-            if name not in joints:
-                raise ValueError(f"robot {robot.name}: URDF has no joint {name!r}")
-            joints[name].limited = mujoco.mjtLimited.mjLIMITED_TRUE
-            joints[name].range = [self.lower[i], self.upper[i]]
-            joints[name].solref_limit = [2.0 * self._dt, 1.0]
-        bodies = {b.name: b for b in spec.bodies}
-        for name in (robot.sensor_frame, robot.tool_link, robot.tcp_frame):
-            if name not in bodies:
-                raise ValueError(f"robot {robot.name}: URDF has no link {name!r}")
-        bodies[robot.sensor_frame].add_site(name="sensor")
-        bodies[robot.tcp_frame].add_site(name="tcp")
-        tip = [0.0, 0.0, robot.tool_length_m - robot.tip_radius_m]
-        bodies[robot.tool_link].add_site(name="tip", pos=tip)
-        sens = mujoco.mjtSensor
-        site, joint = mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_JOINT
-        # The order of sensordata, read as one list a step (see _unpack).
-        n = len(robot.joint_names)
-        for kind in (sens.mjSENS_JOINTPOS, sens.mjSENS_JOINTVEL):
-            for name in robot.joint_names:
-                spec.add_sensor(type=kind, objtype=joint, objname=name)
-        for kind, where in (
-            (sens.mjSENS_FRAMEPOS, "tip"), (sens.mjSENS_FRAMELINVEL, "tip"),
-            (sens.mjSENS_FRAMEANGVEL, "tip"), (sens.mjSENS_FRAMEPOS, "tcp"),
-            (sens.mjSENS_FRAMEQUAT, "tcp"), (sens.mjSENS_FRAMELINVEL, "tcp"),
-            (sens.mjSENS_FRAMEANGVEL, "tcp"), (sens.mjSENS_FRAMEPOS, "sensor"),
-            (sens.mjSENS_FRAMEXAXIS, "sensor"), (sens.mjSENS_FRAMEYAXIS, "sensor"),
-            (sens.mjSENS_FRAMEZAXIS, "sensor"),
-        ):
-            spec.add_sensor(type=kind, objtype=site, objname=where)
-        # The tool body's centre of mass: the tool's forces are applied there.
-        spec.add_sensor(type=sens.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_BODY,
-                        objname=robot.tool_link)
-        model = spec.compile()
-        names = tuple(model.joint(i).name for i in range(model.njnt))
-        if names != robot.joint_names or model.nq != n or model.nv != n:
-            raise ValueError(f"robot {robot.name}: MuJoCo model has joints {names}, expected "
-                             f"{robot.joint_names} in that order (a fixed base)")
-        self._tool_body = model.body(robot.tool_link).id
-        return model
-
     def _set_up_state(self, q: np.ndarray) -> None:
         n = len(self.joint_names)
         self._n = n
@@ -211,31 +137,18 @@ class MuJoCoPlant(ArmPlant):
         self._qfrc_applied, self._qfrc_bias = d.qfrc_applied, d.qfrc_bias
         self._qfrc_passive, self._sensordata = d.qfrc_passive, d.sensordata
         self._o_tip, self._o_tcp, self._o_sensor = 2 * n + _TIP, 2 * n + _TCP, 2 * n + _SENSOR
+        self._qpos, self._qacc = d.qpos, d.qacc
         self._effort_list: list[float] = self.effort_limit.tolist()
-        self._reach_m = self._reach()
+        self.bounds = drive_bounds(self.model, d, self.robot, self._effort_flag, self._tool_body)
+        self._reach_m = list(self.bounds.reach)
+        self._kinematic = self.bounds.kinematic
+        self._c_scale, self._m_scale, self._f_scale = self.bounds.scales
         self._no_flags: tuple[bool, ...] = (False,) * self._n
         m = self.model
         # Passive joint forces (URDF damping): the drive's torque must cancel them
         # too; the project's arms have none, which saves a step's work.
         self._passive = bool(np.any(m.dof_damping) or np.any(m.jnt_stiffness))
         self.reset_configuration(q)
-
-    def _reach(self) -> list[float]:
-        """Per joint, an upper bound (m) of the distance from its axis to any point
-        of the tool: the chain of joint anchors from it on, then the tool's farthest
-        point (rigid links: the same in every configuration). A prismatic joint's
-        share of a force is at most |F|: 1 m at least for one."""
-        d = self.data
-        mujoco.mj_kinematics(self.model, d)
-        anchors = d.xanchor[: self._n]
-        hops = np.linalg.norm(np.diff(anchors, axis=0), axis=1)
-        tool = self.model.body(self.robot.tool_link).id
-        tail = (float(np.linalg.norm(d.xpos[tool] - anchors[-1]))
-                + self.robot.tool_length_m + self.robot.tip_radius_m)
-        from_joint = np.concatenate([np.cumsum(hops[::-1])[::-1], [0.0]]) + tail
-        slide = self.model.jnt_type[: self._n] == mujoco.mjtJoint.mjJNT_SLIDE
-        return [max(1.0, float(x)) if sl else float(x)
-                for x, sl in zip(from_joint, slide, strict=True)]
 
     # -- Plant interface ---------------------------------------------------------
     @property
@@ -246,7 +159,8 @@ class MuJoCoPlant(ArmPlant):
     @property
     def applied_torque(self) -> np.ndarray | None:
         """The drive's joint torques during the last step (N·m or N); None when the
-        step only bounded them below the effort flags (in contact, far from limits)."""
+        step only bounded them below the effort flags (the kinematic step, or in
+        contact far from the limits)."""
         return None if self._tau is None else np.array(self._tau)
 
     @property
@@ -264,6 +178,8 @@ class MuJoCoPlant(ArmPlant):
         # The drive's rated joint speed (URDF velocity limits), as PyBullet's plant.
         self._qdot_cmd = [min(max(x, -v), v) for x, v in zip(values, self._vlim_list,
                                                               strict=True)]
+        self._cmd_dt = [c * self._dt for c in self._qdot_cmd]  # the reference's increment
+        self._inside_steps = 0  # the next step checks the limits
 
     def reset_configuration(self, q: np.ndarray) -> None:
         """Put the arm at ``q`` at rest, reference and targets with it (set-up and
@@ -278,6 +194,8 @@ class MuJoCoPlant(ArmPlant):
         self._tau: list[float] | None = [0.0] * self._n
         self._q_ref: list[float] = qa.tolist()
         self._qdot_cmd = [0.0] * self._n
+        self._cmd_dt = [0.0] * self._n
+        self._inside_steps = 0
         self._limit_hit: list[bool] | tuple[bool, ...] = [False] * self._n
         self._fd: tuple[float, float, float] = (0.0, 0.0, 0.0)
         mujoco.mj_forward(self.model, d)
@@ -285,42 +203,31 @@ class MuJoCoPlant(ArmPlant):
 
     def step(self) -> None:
         # The per-step Python, written for its cost (the arithmetic is the same, in the
-        # same order, as the readable form in the comments): cached array views, a
-        # preallocated v* array, the contact and the external-force bound inline.
-        n, s, dt = self._n, self._s, self._dt
-        kp, kd = self._kp_dv, self._kd_dv  # over dt once more: dv
+        # same order, as the readable form in the comments): cached array views, the
+        # contact and the force bounds inline, and no torque at all on the usual step.
+        n, s = self._n, self._s
+        kp, kd = self._kp_dv, self._kd_dv  # over dt: dv
         # The reference integrates the command and stops at the joint limits, as in
         # the PyBullet plant; v* is its motor's velocity target (module docstring),
         # and dv = (v* - v) / dt. (Every list here has n entries: zip's strict check is skipped.)
         q, v = s[:n], s[n: 2 * n]
         cmd = self._qdot_cmd
-        refs = list(map(add, self._q_ref, map(mul, cmd, repeat(dt))))  # r0 + c * dt
-        if (all(map(operator.ge, refs, self._lower_list))
-                and all(map(operator.le, refs, self._upper_list))):
+        refs = list(map(add, self._q_ref, self._cmd_dt))  # r0 + c * dt
+        inside = self._inside_steps  # steps the reference is known to stay inside its limits
+        if inside or (all(map(operator.ge, refs, self._lower_list))
+                      and all(map(operator.le, refs, self._upper_list))):
+            self._inside_steps = inside - 1 if inside else self._steps_inside(refs)
             hits: list[bool] | tuple[bool, ...] = self._no_flags
-            dva = self._dv_arr
-            dva[:] = [kp * (r - qi) + kd * (c - vi)
-                      for r, qi, c, vi in zip(refs, q, cmd, v, strict=False)]
+            dv = [kp * (r - qi) + kd * (c - vi)
+                  for r, qi, c, vi in zip(refs, q, cmd, v, strict=False)]
         else:
             clipped = [min(max(r, lo), hi) for r, lo, hi in zip(
                 refs, self._lower_list, self._upper_list, strict=True)]
             hits = [c != r for c, r in zip(clipped, refs, strict=True)]
             refs = clipped
-            dva = self._dv_arr
-            dva[:] = [kp * (r - qi) + kd * ((0.0 if h else c) - vi)
-                      for r, qi, c, vi, h in zip(refs, q, cmd, v, hits, strict=True)]
+            dv = [kp * (r - qi) + kd * ((0.0 if h else c) - vi)
+                  for r, qi, c, vi, h in zip(refs, q, cmd, v, hits, strict=True)]
         self._q_ref, self._limit_hit = refs, hits
-        m, d = self.model, self.data
-        # Unsaturated, the drive's torque plus the tool's external forces is
-        # M (v* - v) / dt + bias - passive whatever those forces are: it goes straight
-        # into qfrc_applied; the forces matter for the drive's own share (the effort
-        # limit) only.
-        total = self._qfrc_applied
-        mujoco.mj_mulM(m, d, self._mdv, dva)
-        np.add(self._mdv, self._qfrc_bias, out=total)
-        if self._passive:
-            np.subtract(total, self._qfrc_passive, out=total)
-        tot = total.tolist()
         # This step's vibration, and |contact force| + |vibration| (N).
         fx, fy, fz = self._f_contact
         f_ext = math.sqrt(fx * fx + fy * fy + fz * fz)
@@ -332,6 +239,43 @@ class MuJoCoPlant(ArmPlant):
             f_ext = f_ext + math.sqrt(fdx * fdx + fdy * fdy + fdz * fdz)
         else:
             self._fd = _ZERO3  # |0| adds 0.0: the same sum
+        m, d = self.model, self.data
+        # The kinematic step: the drive's torque M dv + bias - J^T F_ext is below every
+        # effort flag whenever c S^2 + m max|dv| + f |F_ext| < 1 (S = sum |v|; the
+        # configuration-independent bounds of mujoco_model.DriveBounds). Then the drive
+        # is unsaturated, the joints reach v* exactly, and with no joint limit active
+        # the dynamics need not be solved: qacc = dv, semi-implicit Euler as mj_step2
+        # integrates (the same q and qdot as solving M qacc = M dv, to its rounding).
+        if self._kinematic and not d.nefc and (
+                self._c_scale * sum(map(abs, v)) ** 2 + self._m_scale * max(map(abs, dv))
+                + self._f_scale * f_ext) < 1.0:
+            self._tau = None
+            self._qacc[:] = dv
+            mujoco.mj_Euler(m, d)
+        else:
+            self._solved_step(dv, f_ext)
+        mujoco.mj_step1(m, d)  # positions, velocities and their sensors at t + dt
+        self._k += 1
+        self._s = self._sensordata.tolist()
+        self._contact_of_state()
+        self._truth = None
+
+    def _solved_step(self, dv: list[float], f_ext: float) -> None:
+        """The step that solves the dynamics: the drive's torque for dv, clipped to the
+        effort limits where it exceeds them, and MuJoCo's integration (mj_step2)."""
+        m, d = self.model, self.data
+        dva = self._dv_arr
+        dva[:] = dv
+        # Unsaturated, the drive's torque plus the tool's external forces is
+        # M (v* - v) / dt + bias - passive whatever those forces are: it goes straight
+        # into qfrc_applied; the forces matter for the drive's own share (the effort
+        # limit) only.
+        total = self._qfrc_applied
+        mujoco.mj_mulM(m, d, self._mdv, dva)
+        np.add(self._mdv, self._qfrc_bias, out=total)
+        if self._passive:
+            np.subtract(total, self._qfrc_passive, out=total)
+        tot = total.tolist()
         tau: list[float] | None = tot
         ext = None
         if f_ext:
@@ -351,11 +295,17 @@ class MuJoCoPlant(ArmPlant):
                 total[:] = tau if ext is None else [a + b for a, b in zip(tau, ext, strict=True)]
         self._tau = tau
         mujoco.mj_step2(m, d)
-        mujoco.mj_step1(m, d)  # positions, velocities and their sensors at t + dt
-        self._k += 1
-        self._s = self._sensordata.tolist()
-        self._contact_of_state()
-        self._truth = None
+
+    def _steps_inside(self, refs: list[float]) -> int:
+        """How many more steps of the current command the reference surely stays inside
+        its limits (each adds ``c dt``; 1e-9 rad spares the additions' rounding)."""
+        steps = 1_000_000
+        for r, c, lo, hi in zip(refs, self._cmd_dt, self._lower_list, self._upper_list,
+                                strict=True):
+            if c:
+                room = (hi - r) if c > 0.0 else (r - lo)
+                steps = min(steps, int((room - 1e-9) / abs(c)) - 1)
+        return max(0, steps)
 
     def _external_forces(self) -> list[float]:
         """J^T of the contact force (at its point) and the vibration (at the TCP) in

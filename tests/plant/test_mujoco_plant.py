@@ -55,7 +55,8 @@ def test_effort_limit_is_respected_and_reported() -> None:
     assert plant.truth().at_effort_limit[0]
     for _ in range(300):
         plant.step()
-        assert np.all(np.abs(plant.applied_torque) <= plant.effort_limit * (1 + 1e-9))
+        tau = plant.applied_torque  # None: a bound showed it below the flags (kinematic step)
+        assert tau is None or np.all(np.abs(tau) <= plant.effort_limit * (1 + 1e-9))
     t = plant.truth()
     assert not t.at_effort_limit[0]
     assert t.qdot[0] == pytest.approx(1.5, rel=1e-3)
