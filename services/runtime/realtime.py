@@ -18,7 +18,7 @@ import zenoh
 
 from protocol import ClockTick, DecodeError, Event, Message, Topic, encode
 from services.core import Outbound, ServiceCore
-from services.runtime.arrivals import Arrivals
+from services.runtime.arrivals import Arrivals, topic_label
 from services.runtime.host import (
     HostError,
     HostOptions,
@@ -144,7 +144,9 @@ class RealtimeHost(ServiceHost):
         p = self._qpubs.get((topic, suffix))
         if p is None:
             p = QueuedPublisher(self.tx, super()._pub(topic, suffix),
-                                always=topic in (Topic.STATS, Topic.EVENTS))
+                                always=topic in (Topic.STATS, Topic.EVENTS),
+                                label="" if suffix or topic in (Topic.STATS, Topic.EVENTS)
+                                else topic_label(topic))
             self._qpubs[(topic, suffix)] = p
         return p
 

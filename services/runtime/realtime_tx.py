@@ -37,6 +37,8 @@ import time
 from collections import deque
 from typing import Any
 
+from services.runtime.looptrace import Quantiles
+
 __all__ = ["DEFAULT_CAPACITY", "HAND_OVER_NS", "PutSender", "QueuedPublisher"]
 
 #: Messages a session may hold unsent before new data is dropped (and counted). A UR5
@@ -61,7 +63,8 @@ class PutSender:
             raise ValueError(f"capacity: {capacity} must be >= 1")
         self.capacity = capacity
         self.name = name
-        self._q: deque[tuple[Any, bytes]] = deque()
+        #: (publisher, data, CLOCK_MONOTONIC ns queued, label: "" = not timed)
+        self._q: deque[tuple[Any, bytes, int, str]] = deque()
         self._cond = threading.Condition()
         self._thread: threading.Thread | None = None
         self._sleeping = False
@@ -80,11 +83,15 @@ class PutSender:
         self.blocked_ns = 0
         #: the first put error (the session closed under it), if any
         self.error: str | None = None
+        #: per label (a data topic), queued -> put returned (ns): the sender's share of a
+        #: message's latency, a put held toward one subscriber delaying those behind it
+        self._delay: dict[str, Quantiles] = {}
 
     # -- the loop's side ------------------------------------------------------------------
-    def put(self, publisher: Any, data: bytes, *, always: bool = False) -> bool:
+    def put(self, publisher: Any, data: bytes, *, always: bool = False, label: str = "") -> bool:
         """Queue ``publisher.put(data)``; False (counted in ``overflow``) when the queue is
-        full, unless ``always`` (stats, events: small and rare, and they carry the count)."""
+        full, unless ``always`` (stats, events: small and rare, and they carry the count).
+        ``label``: time it from here to Zenoh's put returning (``tx.delay.<label>``)."""
         with self._cond:
             if self._closed:
                 raise RuntimeError(f"{self.name}: put after close")
@@ -92,7 +99,7 @@ class PutSender:
             if len(q) >= self.capacity and not always:
                 self.overflow += 1
                 return False
-            q.append((publisher, data))
+            q.append((publisher, data, time.monotonic_ns() if label else 0, label))
             self.queued += 1
             if len(q) > self.depth_max:
                 self.depth_max = len(q)
@@ -155,10 +162,16 @@ class PutSender:
     def figures(self) -> dict[str, float]:
         """``tx.*`` values for ServiceStats (cumulative over the session)."""
         with self._cond:
-            return {"tx.queued": float(self.queued), "tx.overflow": float(self.overflow),
-                    "tx.depth_max": float(self.depth_max),
-                    "tx.put_max_ns": float(self.put_max_ns), "tx.blocked": float(self.blocked),
-                    "tx.blocked_ns": float(self.blocked_ns)}
+            v = {"tx.queued": float(self.queued), "tx.overflow": float(self.overflow),
+                 "tx.depth_max": float(self.depth_max),
+                 "tx.put_max_ns": float(self.put_max_ns), "tx.blocked": float(self.blocked),
+                 "tx.blocked_ns": float(self.blocked_ns)}
+            delays = list(self._delay.items())
+        for label, dq in sorted(delays):  # the thread adds only under the lock: a copy
+            if dq:
+                v[f"tx.delay.{label}.p99_ns"] = dq.percentile(99)
+                v[f"tx.delay.{label}.max_ns"] = float(dq.max or 0)
+        return v
 
     # -- the thread -------------------------------------------------------------------
     def _run(self) -> None:
@@ -175,7 +188,8 @@ class PutSender:
                 q.clear()
             longest = 0
             blocked = blocked_ns = 0
-            for pub, data in batch:
+            timed: list[tuple[str, int]] = []
+            for pub, data, queued_t, label in batch:
                 t = self._put_t = time.monotonic_ns()
                 try:
                     pub.put(data)
@@ -183,7 +197,10 @@ class PutSender:
                     if self.error is None:
                         self.error = f"{type(exc).__name__}: {exc}"
                 self._put_t = 0
-                d = time.monotonic_ns() - t
+                end = time.monotonic_ns()
+                d = end - t
+                if label:
+                    timed.append((label, end - queued_t))
                 if d > longest:
                     longest = d
                 if d > BLOCKED_NS:
@@ -194,18 +211,25 @@ class PutSender:
                 self.put_max_ns = max(self.put_max_ns, longest)
                 self.blocked += blocked
                 self.blocked_ns += blocked_ns
+                for label, late in timed:
+                    dq = self._delay.get(label)
+                    if dq is None:
+                        dq = self._delay[label] = Quantiles()
+                    dq.add(late)
                 cond.notify_all()
 
 
 class QueuedPublisher:
     """A Zenoh publisher whose ``put`` goes through a :class:`PutSender`."""
 
-    __slots__ = ("always", "publisher", "sender")
+    __slots__ = ("always", "label", "publisher", "sender")
 
-    def __init__(self, sender: PutSender, publisher: Any, *, always: bool = False) -> None:
+    def __init__(self, sender: PutSender, publisher: Any, *, always: bool = False,
+                 label: str = "") -> None:
         self.sender = sender
         self.publisher = publisher
         self.always = always
+        self.label = label
 
     def put(self, data: bytes) -> None:
-        self.sender.put(self.publisher, data, always=self.always)
+        self.sender.put(self.publisher, data, always=self.always, label=self.label)

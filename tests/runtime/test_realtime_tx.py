@@ -279,3 +279,24 @@ def test_a_stalled_subscriber_holds_neither_the_timers_nor_the_recording(
     print(f"timers {len(core.fired)}, largest gap {max(gaps) / 1e6:.1f} ms, longest put "
           f"{v['tx.put_max_ns'] / 1e6:.0f} ms, queue max {v['tx.depth_max']:.0f}; "
           f"stalled subscriber: {out.strip()}")
+
+
+def test_labelled_puts_are_timed_from_queue_to_zenoh() -> None:
+    # A put held in Zenoh delays what is queued behind it: tx.delay.<label> shows it.
+    gate = _Gate()
+    tx = PutSender(capacity=100)
+    held = QueuedPublisher(tx, gate, label="truth")
+    behind = QueuedPublisher(tx, gate, label="wrench")
+    plain = QueuedPublisher(tx, gate)  # stats and events: not timed
+    held.put(b"0")
+    behind.put(b"1")
+    plain.put(b"2")
+    time.sleep(0.05)  # the thread holds the first put at the closed gate
+    gate.open.set()
+    assert tx.close(10.0)
+    v = tx.figures()
+    assert v["tx.delay.wrench.max_ns"] >= 40e6 and v["tx.delay.truth.p99_ns"] >= 40e6
+    assert not [k for k in v if k.startswith("tx.delay.") and ".." in k]
+    assert sorted(k for k in v if k.startswith("tx.delay.")) == [
+        "tx.delay.truth.max_ns", "tx.delay.truth.p99_ns",
+        "tx.delay.wrench.max_ns", "tx.delay.wrench.p99_ns"]
