@@ -146,7 +146,8 @@ class RealtimeHost(ServiceHost):
             p = QueuedPublisher(self.tx, super()._pub(topic, suffix),
                                 always=topic in (Topic.STATS, Topic.EVENTS),
                                 label="" if suffix or topic in (Topic.STATS, Topic.EVENTS)
-                                else topic_label(topic))
+                                else topic_label(topic),
+                                lazy=topic in self.hand_over_skip and not suffix)
             self._qpubs[(topic, suffix)] = p
         return p
 
@@ -171,10 +172,12 @@ class RealtimeHost(ServiceHost):
             tr.switch(PUT)
             self._pub(ob.topic, ob.suffix).put(data)
             tr.switch(ENCODE)
-        if self.tx.pending() > HAND_OVER_BACKLOG or any(
-                ob.topic not in self.hand_over_skip for ob in outs):
+        backlog = self.tx.pending() > HAND_OVER_BACKLOG
+        if backlog or any(ob.topic not in self.hand_over_skip for ob in outs):
             tr.switch(PUT)
-            self.tx.hand_over()  # the puts now (bounded), not after the rest of the instant
+            # the puts now (bounded), not after the rest of the instant; the lazy lane
+            # (hand_over_skip) only when it backs up (realtime_tx.py)
+            self.tx.hand_over(lazy=backlog)
         tr.switch(back)
 
     def _on_input(self, topic: Topic) -> Callable[[zenoh.Sample], None]:

@@ -28,6 +28,14 @@ at p99 at the recorder), and a busy loop still lets the thread and Zenoh's
 callbacks have the GIL, as its own puts did (without it, a loop behind its
 deadlines gave the GIL away only every 5 ms, CPython's switch interval: the
 plant's sender fell 4 s behind in tests/robustness/test_fuzz.py's flood).
+
+Two lanes. A message no rig process consumes (a group's 1 kHz truth: its cores get it
+in memory, only the recorder over Zenoh) is queued ``lazy``: the thread makes a lazy put
+only when no other message waits, one at a time, and :meth:`PutSender.hand_over` does
+not wait for lazy puts. A wrench queued behind up to eight truths waited for their puts,
+each ``BLOCK`` toward the recorder, and the loop waited with it in the hand-over
+(measured, docs/BENCHMARKS.md session 9). Order is kept per lane, so per key; across
+keys a realtime rig never had one (its processes publish independently).
 """
 
 from __future__ import annotations
@@ -63,8 +71,12 @@ class PutSender:
             raise ValueError(f"capacity: {capacity} must be >= 1")
         self.capacity = capacity
         self.name = name
-        #: (publisher, data, CLOCK_MONOTONIC ns queued, label: "" = not timed)
+        #: (publisher, data, CLOCK_MONOTONIC ns queued, label: "" = not timed), per lane
         self._q: deque[tuple[Any, bytes, int, str]] = deque()
+        self._lazy: deque[tuple[Any, bytes, int, str]] = deque()
+        #: messages of the lazy lane queued and sent (the other lane: the totals minus these)
+        self.lazy_queued = 0
+        self.lazy_sent = 0
         self._cond = threading.Condition()
         self._thread: threading.Thread | None = None
         self._sleeping = False
@@ -88,21 +100,25 @@ class PutSender:
         self._delay: dict[str, Quantiles] = {}
 
     # -- the loop's side ------------------------------------------------------------------
-    def put(self, publisher: Any, data: bytes, *, always: bool = False, label: str = "") -> bool:
+    def put(self, publisher: Any, data: bytes, *, always: bool = False, label: str = "",
+            lazy: bool = False) -> bool:
         """Queue ``publisher.put(data)``; False (counted in ``overflow``) when the queue is
         full, unless ``always`` (stats, events: small and rare, and they carry the count).
-        ``label``: time it from here to Zenoh's put returning (``tx.delay.<label>``)."""
+        ``label``: time it from here to Zenoh's put returning (``tx.delay.<label>``).
+        ``lazy``: the lane of messages no rig process waits for (module doc)."""
         with self._cond:
             if self._closed:
                 raise RuntimeError(f"{self.name}: put after close")
-            q = self._q
-            if len(q) >= self.capacity and not always:
+            q = self._lazy if lazy else self._q
+            depth = len(self._q) + len(self._lazy)
+            if depth >= self.capacity and not always:
                 self.overflow += 1
                 return False
             q.append((publisher, data, time.monotonic_ns() if label else 0, label))
             self.queued += 1
-            if len(q) > self.depth_max:
-                self.depth_max = len(q)
+            self.lazy_queued += lazy
+            if depth + 1 > self.depth_max:
+                self.depth_max = depth + 1
             if self._thread is None:
                 self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
                 self._thread.start()
@@ -110,17 +126,20 @@ class PutSender:
                 self._cond.notify()
         return True
 
-    def hand_over(self, bound_ns: int = HAND_OVER_NS) -> None:
+    def hand_over(self, bound_ns: int = HAND_OVER_NS, *, lazy: bool = False) -> None:
         """(The loop, after it queued messages.) Let the thread make the puts now, as the
         loop's own puts used to be made, by waiting (GIL released) until it has handed the
         queue to Zenoh: at most ``bound_ns``, and not at all while a put is held (started
         more than ``bound_ns`` ago: congestion), so a put still never holds the loop.
         Without this the thread got the GIL only when the loop next slept, after the rest
-        of the instant's work: messages left later than the loop's own puts had."""
+        of the instant's work: messages left later than the loop's own puts had.
+        ``lazy``: wait for the lazy lane too (a backlog), else for the other lane only."""
         t = time.monotonic_ns()
         deadline = t + bound_ns
         with self._cond:
-            while self.queued != self.sent and self.error is None:
+            while self.error is None and (self.queued - self.lazy_queued
+                                          != self.sent - self.lazy_sent
+                                          or (lazy and self.queued != self.sent)):
                 p = self._put_t
                 if p and t - p > bound_ns:
                     return  # held by congestion: the loop goes on
@@ -175,17 +194,20 @@ class PutSender:
 
     # -- the thread -------------------------------------------------------------------
     def _run(self) -> None:
-        cond, q = self._cond, self._q
+        cond, q, lazy_q = self._cond, self._q, self._lazy
         while True:
             with cond:
-                while not q and not self._closed:
+                while not q and not lazy_q and not self._closed:
                     self._sleeping = True
                     cond.wait()
                     self._sleeping = False
-                if not q:
+                if q:
+                    batch, lazy = list(q), 0
+                    q.clear()
+                elif lazy_q:  # one at a time: what the loop waits for may come meanwhile
+                    batch, lazy = [lazy_q.popleft()], 1
+                else:
                     return  # closed and drained
-                batch = list(q)
-                q.clear()
             longest = 0
             blocked = blocked_ns = 0
             timed: list[tuple[str, int]] = []
@@ -208,6 +230,7 @@ class PutSender:
                     blocked_ns += d
             with cond:
                 self.sent += len(batch)
+                self.lazy_sent += lazy
                 self.put_max_ns = max(self.put_max_ns, longest)
                 self.blocked += blocked
                 self.blocked_ns += blocked_ns
@@ -222,14 +245,16 @@ class PutSender:
 class QueuedPublisher:
     """A Zenoh publisher whose ``put`` goes through a :class:`PutSender`."""
 
-    __slots__ = ("always", "label", "publisher", "sender")
+    __slots__ = ("always", "label", "lazy", "publisher", "sender")
 
     def __init__(self, sender: PutSender, publisher: Any, *, always: bool = False,
-                 label: str = "") -> None:
+                 label: str = "", lazy: bool = False) -> None:
         self.sender = sender
         self.publisher = publisher
         self.always = always
         self.label = label
+        self.lazy = lazy
 
     def put(self, data: bytes) -> None:
-        self.sender.put(self.publisher, data, always=self.always, label=self.label)
+        self.sender.put(self.publisher, data, always=self.always, label=self.label,
+                        lazy=self.lazy)

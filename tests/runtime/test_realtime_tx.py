@@ -300,3 +300,21 @@ def test_labelled_puts_are_timed_from_queue_to_zenoh() -> None:
     assert sorted(k for k in v if k.startswith("tx.delay.")) == [
         "tx.delay.truth.max_ns", "tx.delay.truth.p99_ns",
         "tx.delay.wrench.max_ns", "tx.delay.wrench.p99_ns"]
+
+
+def test_the_lazy_lane_goes_after_whatever_else_waits() -> None:
+    # A truth queued before a wrench no longer delays it (per lane, order is kept).
+    gate = _Gate()
+    tx = PutSender(capacity=100)
+    urgent = QueuedPublisher(tx, gate)
+    lazy = QueuedPublisher(tx, gate, lazy=True)
+    urgent.put(b"u0")
+    assert gate.entered.wait(10.0)  # the thread holds u0 at the closed gate
+    for i in range(3):
+        lazy.put(f"l{i}".encode())
+    urgent.put(b"u1")
+    urgent.put(b"u2")
+    gate.open.set()
+    assert tx.close(10.0)
+    assert gate.got == [b"u0", b"u1", b"u2", b"l0", b"l1", b"l2"]
+    assert tx.lazy_queued == tx.lazy_sent == 3 and tx.figures()["tx.overflow"] == 0.0
