@@ -78,13 +78,19 @@ def test_sender_keeps_order_across_publishers() -> None:
     assert tx.figures()["tx.overflow"] == 0.0
 
 
-def test_a_blocked_put_never_blocks_the_caller_and_overflow_is_counted() -> None:
+def _held(capacity: int, first: bytes) -> tuple[_Gate, PutSender]:
+    """A sender whose thread waits inside its first put (``first``) at a closed gate."""
     gate = _Gate()
-    tx = PutSender(capacity=10)
+    tx = PutSender(capacity=capacity)
+    QueuedPublisher(tx, gate).put(first)
+    assert gate.entered.wait(10.0)
+    return gate, tx
+
+
+def test_a_blocked_put_never_blocks_the_caller_and_overflow_is_counted() -> None:
+    gate, tx = _held(10, b"first")
     data = QueuedPublisher(tx, gate)
     stats = QueuedPublisher(tx, gate, always=True)
-    data.put(b"first")
-    assert gate.entered.wait(10.0)  # the thread now waits inside the first put
     t = time.monotonic()
     for i in range(25):  # 10 fit, 15 are dropped and counted
         data.put(b"d%d" % i)
@@ -304,12 +310,9 @@ def test_labelled_puts_are_timed_from_queue_to_zenoh() -> None:
 
 def test_the_lazy_lane_goes_after_whatever_else_waits() -> None:
     # A truth queued before a wrench no longer delays it (per lane, order is kept).
-    gate = _Gate()
-    tx = PutSender(capacity=100)
+    gate, tx = _held(100, b"u0")
     urgent = QueuedPublisher(tx, gate)
     lazy = QueuedPublisher(tx, gate, lazy=True)
-    urgent.put(b"u0")
-    assert gate.entered.wait(10.0)  # the thread holds u0 at the closed gate
     for i in range(3):
         lazy.put(f"l{i}".encode())
     urgent.put(b"u1")
