@@ -51,7 +51,7 @@ sys.path.insert(0, str(HERE.parent))
 
 import bench_realtime  # noqa: E402
 
-from protocol import VelocityCommand, WrenchSample  # noqa: E402
+from protocol import ServiceStats, VelocityCommand, WrenchSample  # noqa: E402
 from services.config.scenario import load_scenario  # noqa: E402
 from services.recorder.mcap_writer import read_recording  # noqa: E402
 
@@ -78,6 +78,9 @@ class RunRow:
     ctl_runq_s: float = math.nan
     tx: dict[str, float] = field(default_factory=dict)
     probe_p99_ms: float = math.nan
+    #: the hypervisor's steal on this VM (ms per s of the plant's stats windows): median,
+    #: worst window; a FIFO loop cannot run while its vCPU is taken
+    steal_ms_s: tuple[float, float] = (math.nan, math.nan)
     load: tuple[float, float] = (math.nan, math.nan)
     note: str = ""
 
@@ -205,7 +208,13 @@ def run_one(tree: Path, label: str, case: str, duration_s: float, out: Path, pol
     row.consumer_ms = consumer_links(r.services)
     row.transport_ms = consumer_links(r.services, TRANSPORT)
     row.keep_up = r.keep_up
-    rec = read_recording(rec_path, types=(VelocityCommand, WrenchSample))
+    rec = read_recording(rec_path, types=(VelocityCommand, WrenchSample, ServiceStats))
+    steal = sorted(it.message.values["window.steal_ns"] / it.message.values["window.span_ns"]
+                   * 1e3 for it in rec if isinstance(it.message, ServiceStats)
+                   and it.message.source == "plant" and "window.steal_ns" in it.message.values
+                   and it.message.values.get("window.span_ns", 0) > 0)
+    if steal:
+        row.steal_ms_s = (steal[len(steal) // 2], steal[-1])
     row.commands = sum(1 for it in rec if isinstance(it.message, VelocityCommand)
                        and it.message.source != "robot_server")
     row.samples = sum(1 for it in rec if isinstance(it.message, WrenchSample))
@@ -225,9 +234,11 @@ def format_rows(rows: Sequence[RunRow]) -> str:
     lines = ["| case | tree | timer p99 plant / sensor / robot ms | max ms | link p99 sensor / "
              "state / command ms (recorder) | at the consumer: p99 sensor / state / command "
              "ms (transport) | kept up | commands / samples | controller CPU / run queue s"
-             " | longest put ms, puts > 1 ms, overflow | bare loop p99 ms | load start-end |"
+             " | longest put ms, puts > 1 ms, overflow | bare loop p99 ms"
+             " | steal ms/s median, worst"
+             " | load start-end |"
              " note |",
-             "|---|---|---|---:|---|---|---:|---|---|---|---:|---|---|"]
+             "|---|---|---|---:|---|---|---:|---|---|---|---:|---|---|---|"]
     for r in rows:
         p = " / ".join(_f(r.p99_ms.get(n, math.nan)) for n in ("plant", "ft_sensor",
                                                               "robot_server"))
@@ -241,7 +252,8 @@ def format_rows(rows: Sequence[RunRow]) -> str:
         ctl = f"{_f(r.ctl_cpu_s)} / {_f(r.ctl_runq_s)}" if not math.isnan(r.ctl_cpu_s) else "–"
         lines.append(f"| {r.case} | {r.tree} | {p} | {_f(r.max_ms, 1)} | {lk} | {at} | "
                      f"{_f(r.keep_up, 3)} | {r.commands} / {r.samples} | {ctl} | {tx} | "
-                     f"{_f(r.probe_p99_ms)} | {r.load[0]:.1f}-{r.load[1]:.1f} | {r.note} |")
+                     f"{_f(r.probe_p99_ms)} | {_f(r.steal_ms_s[0], 0)}, {_f(r.steal_ms_s[1], 0)} | "
+                     f"{r.load[0]:.1f}-{r.load[1]:.1f} | {r.note} |")
     return "\n".join(lines)
 
 
