@@ -147,9 +147,18 @@ class RealtimeHost(ServiceHost):
                                 always=topic in (Topic.STATS, Topic.EVENTS),
                                 label="" if suffix or topic in (Topic.STATS, Topic.EVENTS)
                                 else topic_label(topic),
-                                lazy=topic in self.hand_over_skip and not suffix)
+                                lazy=self._lazy(topic, suffix))
             self._qpubs[(topic, suffix)] = p
         return p
+
+    def _lazy(self, topic: Topic, suffix: str) -> bool:
+        """The sender's lazy lane (realtime_tx.py): what no rig process consumes."""
+        return topic in self.hand_over_skip and not suffix
+
+    def _priority(self, topic: Topic, suffix: str) -> zenoh.Priority | None:
+        # The other lane at DATA_HIGH: a queue of its own in every Zenoh transport, so a
+        # recorder's full DATA queue (the 1 kHz truth) does not hold a wrench toward it.
+        return None if self._lazy(topic, suffix) else zenoh.Priority.DATA_HIGH
 
     def run(self) -> int:
         try:

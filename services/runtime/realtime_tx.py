@@ -29,13 +29,16 @@ callbacks have the GIL, as its own puts did (without it, a loop behind its
 deadlines gave the GIL away only every 5 ms, CPython's switch interval: the
 plant's sender fell 4 s behind in tests/robustness/test_fuzz.py's flood).
 
-Two lanes. A message no rig process consumes (a group's 1 kHz truth: its cores get it
-in memory, only the recorder over Zenoh) is queued ``lazy``: the thread makes a lazy put
-only when no other message waits, one at a time, and :meth:`PutSender.hand_over` does
-not wait for lazy puts. A wrench queued behind up to eight truths waited for their puts,
-each ``BLOCK`` toward the recorder, and the loop waited with it in the hand-over
-(measured, docs/BENCHMARKS.md session 9). Order is kept per lane, so per key; across
-keys a realtime rig never had one (its processes publish independently).
+Two lanes, a thread each. A message no rig process consumes (a group's 1 kHz truth: its
+cores get it in memory, only the recorder over Zenoh) is queued ``lazy``: a thread of
+its own makes those puts, and :meth:`PutSender.hand_over` does not wait for them. With
+one thread a wrench queued behind up to eight truths waited for their puts, each
+``BLOCK`` toward a recorder that had fallen behind (``tx.delay.wrench`` p99 1-6 ms), and
+the loop waited with it in the hand-over (docs/BENCHMARKS.md, session 9). The hosts put
+the other lane at Zenoh's ``DATA_HIGH`` priority (realtime.py), a queue of its own in
+every transport, so a full data queue toward the recorder does not hold it either.
+Order is kept per lane, so per key; across keys a realtime rig never had one (its
+processes publish independently).
 """
 
 from __future__ import annotations
@@ -77,9 +80,13 @@ class PutSender:
         #: messages of the lazy lane queued and sent (the other lane: the totals minus these)
         self.lazy_queued = 0
         self.lazy_sent = 0
-        self._cond = threading.Condition()
-        self._thread: threading.Thread | None = None
-        self._sleeping = False
+        lock = threading.Lock()
+        #: what hand_over / flush wait on (the threads notify it after every batch)
+        self._cond = threading.Condition(lock)
+        #: per lane (index: lazy), what its thread sleeps on, the thread, whether it sleeps
+        self._wake = (threading.Condition(lock), threading.Condition(lock))
+        self._threads: list[threading.Thread | None] = [None, None]
+        self._sleeping = [False, False]
         self._closed = False
         #: CLOCK_MONOTONIC ns when the thread's current put began (0: none in progress)
         self._put_t = 0
@@ -119,11 +126,13 @@ class PutSender:
             self.lazy_queued += lazy
             if depth + 1 > self.depth_max:
                 self.depth_max = depth + 1
-            if self._thread is None:
-                self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
-                self._thread.start()
-            elif self._sleeping:
-                self._cond.notify()
+            if self._threads[lazy] is None:
+                th = self._threads[lazy] = threading.Thread(
+                    target=self._run, args=(lazy,), daemon=True,
+                    name=self.name + ("-lazy" if lazy else ""))
+                th.start()
+            elif self._sleeping[lazy]:
+                self._wake[lazy].notify()
         return True
 
     def hand_over(self, bound_ns: int = HAND_OVER_NS, *, lazy: bool = False) -> None:
@@ -143,8 +152,9 @@ class PutSender:
                 p = self._put_t
                 if p and t - p > bound_ns:
                     return  # held by congestion: the loop goes on
-                if self._sleeping:
-                    self._cond.notify()
+                for lane in (False, True) if lazy else (False,):
+                    if self._sleeping[lane]:
+                        self._wake[lane].notify()
                 left = deadline - t
                 if left <= 0:
                     return
@@ -162,7 +172,7 @@ class PutSender:
         with self._cond:
             while self.queued != self.sent and self.error is None:
                 left = deadline - time.monotonic()
-                if left <= 0 or self._thread is None:
+                if left <= 0 or self._threads == [None, None]:
                     return False
                 self._cond.wait(left)
             return self.queued == self.sent
@@ -172,9 +182,10 @@ class PutSender:
         done = self.flush(timeout_s)
         with self._cond:
             self._closed = True
-            self._cond.notify_all()
-            th = self._thread
-        if th is not None:
+            for w in self._wake:
+                w.notify_all()
+            threads = [t for t in self._threads if t is not None]
+        for th in threads:
             th.join(max(0.0, timeout_s) if done else 0.1)
         return done
 
@@ -193,32 +204,34 @@ class PutSender:
         return v
 
     # -- the thread -------------------------------------------------------------------
-    def _run(self) -> None:
-        cond, q, lazy_q = self._cond, self._q, self._lazy
+    def _run(self, lazy: bool) -> None:
+        """One lane's thread (``lazy``: the lazy lane's)."""
+        cond, wake = self._cond, self._wake[lazy]
+        q = self._lazy if lazy else self._q
         while True:
             with cond:
-                while not q and not lazy_q and not self._closed:
-                    self._sleeping = True
-                    cond.wait()
-                    self._sleeping = False
-                if q:
-                    batch, lazy = list(q), 0
-                    q.clear()
-                elif lazy_q:  # one at a time: what the loop waits for may come meanwhile
-                    batch, lazy = [lazy_q.popleft()], 1
-                else:
+                while not q and not self._closed:
+                    self._sleeping[lazy] = True
+                    wake.wait()
+                    self._sleeping[lazy] = False
+                if not q:
                     return  # closed and drained
+                batch = list(q)
+                q.clear()
             longest = 0
             blocked = blocked_ns = 0
             timed: list[tuple[str, int]] = []
             for pub, data, queued_t, label in batch:
-                t = self._put_t = time.monotonic_ns()
+                t = time.monotonic_ns()
+                if not lazy:  # what hand_over looks at: a held put of the lane it waits for
+                    self._put_t = t
                 try:
                     pub.put(data)
                 except Exception as exc:  # the session closed under us: say so, go on
                     if self.error is None:
                         self.error = f"{type(exc).__name__}: {exc}"
-                self._put_t = 0
+                if not lazy:
+                    self._put_t = 0
                 end = time.monotonic_ns()
                 d = end - t
                 if label:
@@ -230,7 +243,8 @@ class PutSender:
                     blocked_ns += d
             with cond:
                 self.sent += len(batch)
-                self.lazy_sent += lazy
+                if lazy:
+                    self.lazy_sent += len(batch)
                 self.put_max_ns = max(self.put_max_ns, longest)
                 self.blocked += blocked
                 self.blocked_ns += blocked_ns

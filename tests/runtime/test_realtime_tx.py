@@ -308,16 +308,32 @@ def test_labelled_puts_are_timed_from_queue_to_zenoh() -> None:
         "tx.delay.wrench.max_ns", "tx.delay.wrench.p99_ns"]
 
 
-def test_the_lazy_lane_goes_after_whatever_else_waits() -> None:
-    # A truth queued before a wrench no longer delays it (per lane, order is kept).
-    gate, tx = _held(100, b"u0")
-    urgent = QueuedPublisher(tx, gate)
-    lazy = QueuedPublisher(tx, gate, lazy=True)
+def test_a_held_lazy_put_holds_neither_the_other_lane_nor_the_hand_over() -> None:
+    # A truth put held toward a recorder no longer delays a wrench queued after it.
+    lazy_gate, tx = _Gate(), PutSender(capacity=100)
+    lazy = QueuedPublisher(tx, lazy_gate, lazy=True)
+    lazy.put(b"l0")
+    assert lazy_gate.entered.wait(10.0)  # the lazy lane's thread is held
+    lazy.put(b"l1")
+    got: list[bytes] = []
+    urgent = QueuedPublisher(tx, _Sink(got))
     for i in range(3):
-        lazy.put(f"l{i}".encode())
-    urgent.put(b"u1")
-    urgent.put(b"u2")
-    gate.open.set()
+        urgent.put(b"u%d" % i)
+    for _ in range(2000):  # bounded: 10 s
+        tx.hand_over()
+        if len(got) == 3:
+            break
+        time.sleep(0.005)
+    assert got == [b"u0", b"u1", b"u2"]  # all sent while l0 is still held
+    assert tx.pending() == 2 and tx.lazy_queued - tx.lazy_sent == 2
+    lazy_gate.open.set()
     assert tx.close(10.0)
-    assert gate.got == [b"u0", b"u1", b"u2", b"l0", b"l1", b"l2"]
-    assert tx.lazy_queued == tx.lazy_sent == 3 and tx.figures()["tx.overflow"] == 0.0
+    assert lazy_gate.got == [b"l0", b"l1"] and tx.lazy_sent == 2  # per lane, in order
+
+
+class _Sink:
+    def __init__(self, got: list[bytes]) -> None:
+        self.got = got
+
+    def put(self, data: bytes) -> None:
+        self.got.append(data)
