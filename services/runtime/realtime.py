@@ -156,9 +156,12 @@ class RealtimeHost(ServiceHost):
         return topic in self.hand_over_skip and not suffix
 
     def _priority(self, topic: Topic, suffix: str) -> zenoh.Priority | None:
-        # The other lane at DATA_HIGH: a queue of its own in every Zenoh transport, so a
-        # recorder's full DATA queue (the 1 kHz truth) does not hold a wrench toward it.
-        return None if self._lazy(topic, suffix) else zenoh.Priority.DATA_HIGH
+        # With a lazy lane (a group), the other lane at DATA_HIGH: a queue of its own in
+        # every Zenoh transport, so a recorder's full DATA queue (the 1 kHz truth) does not
+        # hold a wrench toward it. Without one, Zenoh's default, as before.
+        if not self.hand_over_skip or self._lazy(topic, suffix):
+            return None
+        return zenoh.Priority.DATA_HIGH
 
     def run(self) -> int:
         try:

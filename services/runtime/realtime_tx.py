@@ -34,9 +34,10 @@ cores get it in memory, only the recorder over Zenoh) is queued ``lazy``: a thre
 its own makes those puts, and :meth:`PutSender.hand_over` does not wait for them. With
 one thread a wrench queued behind up to eight truths waited for their puts, each
 ``BLOCK`` toward a recorder that had fallen behind (``tx.delay.wrench`` p99 1-6 ms), and
-the loop waited with it in the hand-over (docs/BENCHMARKS.md, session 9). The hosts put
-the other lane at Zenoh's ``DATA_HIGH`` priority (realtime.py), a queue of its own in
-every transport, so a full data queue toward the recorder does not hold it either.
+the loop waited with it in the hand-over (docs/BENCHMARKS.md, session 9). A host with a
+lazy lane (a group's members) puts the other lane at Zenoh's ``DATA_HIGH`` priority
+(realtime.py), a queue of its own in every transport, so a full data queue toward the
+recorder does not hold it either.
 Order is kept per lane, so per key; across keys a realtime rig never had one (its
 processes publish independently).
 """
