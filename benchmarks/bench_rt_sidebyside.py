@@ -19,12 +19,9 @@ this interpreter's environment), so both see the same machine; cases:
 
 Per run: timer lateness p99 (plant / sensor / robot) and the worst max (each service's
 last ``ServiceStats``), realised - configured link latency p99 at the recorder
-(``bench_realtime.analyse_recording``) and where the rig consumes it (``CONSUMED``: the
-built-in controller's ``arrival.*``, the robot server's ``applied.command``, with the
-Zenoh transport alone in brackets; a swapped controller has none), kept up, the
-controller's commands and the wrench samples, what the swapped controller process got
-from the OS (CPU time and time waiting on a run queue, ``/proc/<pid>/schedstat``,
-sampled every 0.5 s), the
+(``bench_realtime.analyse_recording``), kept up, the controller's commands and the
+wrench samples, what the swapped controller process got from the OS (CPU time and
+time waiting on a run queue, ``/proc/<pid>/schedstat``, sampled every 0.5 s), the
 sender's figures where the tree has one (``tx.*``: the longest put, puts held over
 1 ms, overflow), the bare loop beside the run (``machine_probe`` p99) and the load
 average at the start and the end.
@@ -51,7 +48,7 @@ sys.path.insert(0, str(HERE.parent))
 
 import bench_realtime  # noqa: E402
 
-from protocol import ServiceStats, VelocityCommand, WrenchSample  # noqa: E402
+from protocol import VelocityCommand, WrenchSample  # noqa: E402
 from services.config.scenario import load_scenario  # noqa: E402
 from services.recorder.mcap_writer import read_recording  # noqa: E402
 
@@ -68,9 +65,6 @@ class RunRow:
     p99_ms: dict[str, float] = field(default_factory=dict)
     max_ms: float = math.nan
     links_ms: dict[str, float] = field(default_factory=dict)
-    #: p99 ms where the rig consumes each link (consumer_links); transport apart
-    consumer_ms: dict[str, float] = field(default_factory=dict)
-    transport_ms: dict[str, float] = field(default_factory=dict)
     keep_up: float = math.nan
     commands: int = 0
     samples: int = 0
@@ -78,39 +72,8 @@ class RunRow:
     ctl_runq_s: float = math.nan
     tx: dict[str, float] = field(default_factory=dict)
     probe_p99_ms: float = math.nan
-    #: the hypervisor's steal on this VM (ms per s of the plant's stats windows): median,
-    #: worst window; a FIFO loop cannot run while its vCPU is taken
-    steal_ms_s: tuple[float, float] = (math.nan, math.nan)
     load: tuple[float, float] = (math.nan, math.nan)
     note: str = ""
-
-
-#: link -> (consuming service, its ServiceStats figure): where the rig consumes each link
-#: (services/runtime/arrivals.py). The sensor and state links delay at the sender, so a
-#: message's stamp is when it was meant to arrive; the command link delays at the robot
-#: server, so its figure is the application against stamp + the drawn delay. A swapped
-#: controller publishes no ServiceStats: its two links have the recorder's figure only.
-CONSUMED: dict[str, tuple[str, str]] = {
-    "sensor": ("controller", "arrival.wrench"),
-    "state": ("controller", "arrival.robot_state"),
-    "command": ("robot_server", "applied.command"),
-}
-TRANSPORT: dict[str, tuple[str, str]] = {
-    "sensor": ("controller", "transport.wrench"),
-    "state": ("controller", "transport.robot_state"),
-    "command": ("robot_server", "transport.command"),
-}
-
-
-def consumer_links(services: dict[str, dict[str, float]], which: dict[str, tuple[str, str]]
-                   = CONSUMED, stat: str = "p99_ns") -> dict[str, float]:
-    """Per link, ``stat`` in ms of the consuming service's figure, where it has one."""
-    out: dict[str, float] = {}
-    for link, (svc, fig) in which.items():
-        v = services.get(svc, {}).get(f"{fig}.{stat}")
-        if v is not None:
-            out[link] = v / MS
-    return out
 
 
 def _descendants(root: int) -> list[int]:
@@ -205,16 +168,8 @@ def run_one(tree: Path, label: str, case: str, duration_s: float, out: Path, pol
                 row.tx[k] = x
     row.links_ms = {n: r.links[n].p99_ns / MS for n in ("sensor", "state", "command")
                     if n in r.links and r.links[n].n}
-    row.consumer_ms = consumer_links(r.services)
-    row.transport_ms = consumer_links(r.services, TRANSPORT)
     row.keep_up = r.keep_up
-    rec = read_recording(rec_path, types=(VelocityCommand, WrenchSample, ServiceStats))
-    steal = sorted(it.message.values["window.steal_ns"] / it.message.values["window.span_ns"]
-                   * 1e3 for it in rec if isinstance(it.message, ServiceStats)
-                   and it.message.source == "plant" and "window.steal_ns" in it.message.values
-                   and it.message.values.get("window.span_ns", 0) > 0)
-    if steal:
-        row.steal_ms_s = (steal[len(steal) // 2], steal[-1])
+    rec = read_recording(rec_path, types=(VelocityCommand, WrenchSample))
     row.commands = sum(1 for it in rec if isinstance(it.message, VelocityCommand)
                        and it.message.source != "robot_server")
     row.samples = sum(1 for it in rec if isinstance(it.message, WrenchSample))
@@ -232,28 +187,21 @@ def _f(x: float, nd: int = 2) -> str:
 
 def format_rows(rows: Sequence[RunRow]) -> str:
     lines = ["| case | tree | timer p99 plant / sensor / robot ms | max ms | link p99 sensor / "
-             "state / command ms (recorder) | at the consumer: p99 sensor / state / command "
-             "ms (transport) | kept up | commands / samples | controller CPU / run queue s"
-             " | longest put ms, puts > 1 ms, overflow | bare loop p99 ms"
-             " | steal ms/s median, worst"
-             " | load start-end |"
+             "state / command ms | kept up | commands / samples | controller CPU / run queue s"
+             " | longest put ms, puts > 1 ms, overflow | bare loop p99 ms | load start-end |"
              " note |",
-             "|---|---|---|---:|---|---|---:|---|---|---|---:|---|---|---|"]
+             "|---|---|---|---:|---|---:|---|---|---|---:|---|---|"]
     for r in rows:
         p = " / ".join(_f(r.p99_ms.get(n, math.nan)) for n in ("plant", "ft_sensor",
                                                               "robot_server"))
         lk = " / ".join(_f(r.links_ms.get(n, math.nan)) for n in ("sensor", "state", "command"))
-        at = " / ".join(
-            f"{_f(r.consumer_ms.get(n, math.nan))} ({_f(r.transport_ms.get(n, math.nan))})"
-            for n in ("sensor", "state", "command"))
         tx = (f"{_f(r.tx.get('tx.put_max_ns', math.nan) / MS, 1)}, "
               f"{r.tx.get('tx.blocked', 0):.0f}, {r.tx.get('tx.overflow', 0):.0f}"
               if r.tx else "– (puts on the loop)")
         ctl = f"{_f(r.ctl_cpu_s)} / {_f(r.ctl_runq_s)}" if not math.isnan(r.ctl_cpu_s) else "–"
-        lines.append(f"| {r.case} | {r.tree} | {p} | {_f(r.max_ms, 1)} | {lk} | {at} | "
+        lines.append(f"| {r.case} | {r.tree} | {p} | {_f(r.max_ms, 1)} | {lk} | "
                      f"{_f(r.keep_up, 3)} | {r.commands} / {r.samples} | {ctl} | {tx} | "
-                     f"{_f(r.probe_p99_ms)} | {_f(r.steal_ms_s[0], 0)}, {_f(r.steal_ms_s[1], 0)} | "
-                     f"{r.load[0]:.1f}-{r.load[1]:.1f} | {r.note} |")
+                     f"{_f(r.probe_p99_ms)} | {r.load[0]:.1f}-{r.load[1]:.1f} | {r.note} |")
     return "\n".join(lines)
 
 

@@ -70,11 +70,6 @@ class ServiceCore(ABC):
     #: lockstep master never activates a core for these alone; the core handles
     #: them, at their own instants, the next time it is active.
     passive_inputs: tuple[Topic, ...] = ()
-    #: Realtime only (its host sets a list; None elsewhere): (input topic, the instant
-    #: it was meant to take effect) of each input a receiver-side link of this core
-    #: delivered in the last ``on_timer``, for the host to time against the wall clock
-    #: (services/runtime/arrivals.py). Never published, so recordings do not change.
-    link_deliveries: list[tuple[Topic, int]] | None = None
 
     def __init__(self) -> None:
         self._seq: Counter[str] = Counter()

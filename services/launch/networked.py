@@ -196,7 +196,7 @@ class _Rig:
                     # processes, a swapped controller answered 15-200 of 1200 samples in
                     # 60 s (docs/BENCHMARKS.md, session 8); at FIFO 40, all of them.
                     self.controller_policy = apply_to_process(ctl.popen.pid,
-                                                              policy_for("swapped_controller"))
+                                                              policy_for("controller"))
                 if self.ros2_cmd is not None:
                     spawn(NODE_PROCESS, self.ros2_cmd, self.logs, env, self.procs)
             except OSError as exc:

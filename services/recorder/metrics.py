@@ -227,18 +227,11 @@ def _rejected(events: list[Event], stats_last: dict[str, ServiceStats]) -> dict[
     }
 
 
-#: ServiceStats keys of services/runtime/arrivals.py (``<kind>.<topic>.<stat>``)
-CONSUMED_PREFIXES: tuple[str, ...] = ("transport.", "arrival.", "applied.")
-
-
 def _service_stats(stats_last: dict[str, ServiceStats]) -> dict[str, Any]:
     """Pass through each service's last ServiceStats, plus latency and period views."""
     services: dict[str, Any] = {}
     links: dict[str, dict[str, float]] = {}
     periods: dict[str, dict[str, float]] = {}
-    #: realtime: realised latency where each service consumes its inputs
-    #: (services/runtime/arrivals.py): {service: {"arrival.wrench": {"p99_ns": ...}}}
-    consumed: dict[str, dict[str, dict[str, float]]] = {}
     for src in sorted(stats_last):
         st = stats_last[src]
         services[src] = {"stamp_ns": st.stamp_ns, "values": dict(st.values),
@@ -250,14 +243,7 @@ def _service_stats(stats_last: dict[str, ServiceStats]) -> dict[str, Any]:
                     links.setdefault(name, {})[stat] = v
             elif k.startswith(("period_", "lateness_")) or k == "overruns":
                 periods.setdefault(src, {})[k] = v
-            elif k.startswith(CONSUMED_PREFIXES):
-                fig, _, stat = k.rpartition(".")
-                consumed.setdefault(src, {}).setdefault(fig, {})[stat] = v
-    out: dict[str, Any] = {"services": services, "link_latency": links,
-                           "service_period": periods}
-    if consumed:  # realtime only: a lockstep or in-process metrics.json is unchanged
-        out["link_at_consumer"] = consumed
-    return out
+    return {"services": services, "link_latency": links, "service_period": periods}
 
 
 def _finite_or_none(x: Any) -> Any:

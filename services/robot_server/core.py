@@ -207,14 +207,8 @@ class RobotServerCore(ServiceCore):
             # delivers at the same instant is the first one after the unlock.
             self._operator_due_ns = None
             out += self.unlock(now_ns, "operator")[1]
-        log = self.link_deliveries
-        if log is None:
-            for msg in self.command_link.pop_due(now_ns):
-                out += self._apply_command(msg, now_ns)
-        else:  # realtime: the host times each application against stamp + drawn delay
-            for d in self.command_link.pop_due_deliveries(now_ns):
-                log.append((Topic.COMMAND, d.message.stamp_ns + d.due_ns - d.sent_ns))
-                out += self._apply_command(d.message, now_ns)
+        for msg in self.command_link.pop_due(now_ns):
+            out += self._apply_command(msg, now_ns)
         if now_ns >= self._next_tick_ns:
             out += self._tick(now_ns)
             # The next grid point strictly after now, even if a tick was late.

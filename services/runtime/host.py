@@ -162,16 +162,11 @@ class ServiceHost(ABC):
             # Express costs a syscall per put per peer; batching holds a message until
             # the batch leaves. Clock messages always go express: a round waits on them.
             express = self.express_data or topic in self.express_topics
-            prio = self._priority(topic, suffix)
             p = self.session.declare_publisher(
                 k, congestion_control=self.congestion_control, express=express,
-                allowed_destination=self.destination, priority=prio)
+                allowed_destination=self.destination)
             self._pubs[(topic, suffix)] = p
         return p
-
-    def _priority(self, topic: Topic, suffix: str) -> zenoh.Priority | None:
-        """Zenoh priority of the key's publisher (None: Zenoh's default, ``DATA``)."""
-        return None
 
     def publish(self, outs: list[Outbound]) -> None:
         for ob in outs:

@@ -18,7 +18,6 @@ import zenoh
 
 from protocol import ClockTick, DecodeError, Event, Message, Topic, encode
 from services.core import Outbound, ServiceCore
-from services.runtime.arrivals import Arrivals, topic_label
 from services.runtime.host import (
     HostError,
     HostOptions,
@@ -111,9 +110,6 @@ class RealtimeHost(ServiceHost):
         self._grid_ns: int | None = grid if isinstance(grid, int) and grid > 0 else None
         self._grid_phase: int | None = None
         self._overruns = 0
-        #: realised link latency where this core consumes its inputs (arrivals.py)
-        self.arrivals = Arrivals()
-        core.link_deliveries = []  # the core logs what its receiver-side links deliver
         #: the session's puts, off the loop (a group's members share the group's)
         self.tx = PutSender(name=f"forcehil-tx-{core.name}")
         self._qpubs: dict[tuple[Topic, str], QueuedPublisher] = {}
@@ -144,24 +140,9 @@ class RealtimeHost(ServiceHost):
         p = self._qpubs.get((topic, suffix))
         if p is None:
             p = QueuedPublisher(self.tx, super()._pub(topic, suffix),
-                                always=topic in (Topic.STATS, Topic.EVENTS),
-                                label="" if suffix or topic in (Topic.STATS, Topic.EVENTS)
-                                else topic_label(topic),
-                                lazy=self._lazy(topic, suffix))
+                                always=topic in (Topic.STATS, Topic.EVENTS))
             self._qpubs[(topic, suffix)] = p
         return p
-
-    def _lazy(self, topic: Topic, suffix: str) -> bool:
-        """The sender's lazy lane (realtime_tx.py): what no rig process consumes."""
-        return topic in self.hand_over_skip and not suffix
-
-    def _priority(self, topic: Topic, suffix: str) -> zenoh.Priority | None:
-        # With a lazy lane (a group), the other lane at DATA_HIGH: a queue of its own in
-        # every Zenoh transport, so a recorder's full DATA queue (the 1 kHz truth) does not
-        # hold a wrench toward it. Without one, Zenoh's default, as before.
-        if not self.hand_over_skip or self._lazy(topic, suffix):
-            return None
-        return zenoh.Priority.DATA_HIGH
 
     def run(self) -> int:
         try:
@@ -184,12 +165,10 @@ class RealtimeHost(ServiceHost):
             tr.switch(PUT)
             self._pub(ob.topic, ob.suffix).put(data)
             tr.switch(ENCODE)
-        backlog = self.tx.pending() > HAND_OVER_BACKLOG
-        if backlog or any(ob.topic not in self.hand_over_skip for ob in outs):
+        if self.tx.pending() > HAND_OVER_BACKLOG or any(
+                ob.topic not in self.hand_over_skip for ob in outs):
             tr.switch(PUT)
-            # the puts now (bounded), not after the rest of the instant; the lazy lane
-            # (hand_over_skip) only when it backs up (realtime_tx.py)
-            self.tx.hand_over(lazy=backlog)
+            self.tx.hand_over()  # the puts now (bounded), not after the rest of the instant
         tr.switch(back)
 
     def _on_input(self, topic: Topic) -> Callable[[zenoh.Sample], None]:
@@ -228,7 +207,6 @@ class RealtimeHost(ServiceHost):
             v["period_max_dev_ns"] = float(self._abs_devs.max or 0)
         v["overruns"] = float(self._overruns)
         v.update(self.tx.figures())
-        v.update(self.arrivals.figures())
         self._window_stats(v)
 
     def _window_stats(self, v: dict[str, float]) -> None:
@@ -312,7 +290,6 @@ class RealtimeHost(ServiceHost):
                 self._now = w
                 tr.switch(STEP)
                 outs = core.on_timer(w)
-                self.note_applied(actual)
                 tr.switch(LOOP)
                 self.publish(outs)
                 nw = core.next_wakeup_ns()
@@ -334,27 +311,9 @@ class RealtimeHost(ServiceHost):
                 self.invalid_count += 1
                 self.publish(core.on_invalid(topic, item, self._now))
             elif item.source != self.name:
-                self.note_handled(topic, item, arrival - t0, time.monotonic_ns() - t0)
                 self.publish(core.on_message(topic, item, self._now))
         if items:
             self.trace.switch(LOOP)
-
-    def note_handled(self, topic: Topic, msg: Message, arrival_ns: int, handled_ns: int
-                     ) -> None:
-        """``msg`` reached this host at ``arrival_ns`` and goes to the core at
-        ``handled_ns`` (the rig's time base): its ``transport`` and ``arrival`` figures."""
-        stamp = msg.stamp_ns
-        if isinstance(stamp, int):
-            self.arrivals.handled(topic, stamp, arrival_ns, handled_ns)
-
-    def note_applied(self, fired_ns: int) -> None:
-        """After ``core.on_timer``: what its receiver-side links delivered took effect at
-        ``fired_ns``, the timer's actual instant (the ``applied`` figures)."""
-        log = self.core.link_deliveries
-        if log:
-            for topic, meant in log:
-                self.arrivals.applied(topic, meant, fired_ns)
-            log.clear()
 
     def _arrived_before(self, end_monotonic_ns: int) -> list[tuple[int, Topic,
                                                                    Message | DecodeError]]:

@@ -168,11 +168,8 @@ class RealtimeGroup:
                         m.publish(m.core.on_message(topic, msg, t_ns))
                 w = m.core.next_wakeup_ns()
                 if timers and w is not None and w <= t_ns:
-                    actual = now()
-                    m._record_fire(w, actual)
-                    outs = m.core.on_timer(w)
-                    m.note_applied(actual)
-                    m.publish(outs)
+                    m._record_fire(w, now())
+                    m.publish(m.core.on_timer(w))
                     nw = m.core.next_wakeup_ns()
                     if nw is not None and nw <= now():
                         m._overruns += 1
@@ -197,7 +194,6 @@ class RealtimeGroup:
                 m.invalid_count += 1
                 m.publish(m.core.on_invalid(topic, item, m._now))
             elif item.source != m.name:
-                m.note_handled(topic, item, arrival - t0, now())
                 m.publish(m.core.on_message(topic, item, m._now))
             if any(x.pending for x in self.members):
                 self._instant(m._now, now, timers=False)

@@ -28,18 +28,6 @@ at p99 at the recorder), and a busy loop still lets the thread and Zenoh's
 callbacks have the GIL, as its own puts did (without it, a loop behind its
 deadlines gave the GIL away only every 5 ms, CPython's switch interval: the
 plant's sender fell 4 s behind in tests/robustness/test_fuzz.py's flood).
-
-Two lanes, a thread each. A message no rig process consumes (a group's 1 kHz truth: its
-cores get it in memory, only the recorder over Zenoh) is queued ``lazy``: a thread of
-its own makes those puts, and :meth:`PutSender.hand_over` does not wait for them. With
-one thread a wrench queued behind up to eight truths waited for their puts, each
-``BLOCK`` toward a recorder that had fallen behind (``tx.delay.wrench`` p99 1-6 ms), and
-the loop waited with it in the hand-over (docs/BENCHMARKS.md, session 9). A host with a
-lazy lane (a group's members) puts the other lane at Zenoh's ``DATA_HIGH`` priority
-(realtime.py), a queue of its own in every transport, so a full data queue toward the
-recorder does not hold it either.
-Order is kept per lane, so per key; across keys a realtime rig never had one (its
-processes publish independently).
 """
 
 from __future__ import annotations
@@ -48,8 +36,6 @@ import threading
 import time
 from collections import deque
 from typing import Any
-
-from services.runtime.looptrace import Quantiles
 
 __all__ = ["DEFAULT_CAPACITY", "HAND_OVER_NS", "PutSender", "QueuedPublisher"]
 
@@ -75,19 +61,10 @@ class PutSender:
             raise ValueError(f"capacity: {capacity} must be >= 1")
         self.capacity = capacity
         self.name = name
-        #: (publisher, data, CLOCK_MONOTONIC ns queued, label: "" = not timed), per lane
-        self._q: deque[tuple[Any, bytes, int, str]] = deque()
-        self._lazy: deque[tuple[Any, bytes, int, str]] = deque()
-        #: messages of the lazy lane queued and sent (the other lane: the totals minus these)
-        self.lazy_queued = 0
-        self.lazy_sent = 0
-        lock = threading.Lock()
-        #: what hand_over / flush wait on (the threads notify it after every batch)
-        self._cond = threading.Condition(lock)
-        #: per lane (index: lazy), what its thread sleeps on, the thread, whether it sleeps
-        self._wake = (threading.Condition(lock), threading.Condition(lock))
-        self._threads: list[threading.Thread | None] = [None, None]
-        self._sleeping = [False, False]
+        self._q: deque[tuple[Any, bytes]] = deque()
+        self._cond = threading.Condition()
+        self._thread: threading.Thread | None = None
+        self._sleeping = False
         self._closed = False
         #: CLOCK_MONOTONIC ns when the thread's current put began (0: none in progress)
         self._put_t = 0
@@ -103,59 +80,45 @@ class PutSender:
         self.blocked_ns = 0
         #: the first put error (the session closed under it), if any
         self.error: str | None = None
-        #: per label (a data topic), queued -> put returned (ns): the sender's share of a
-        #: message's latency, a put held toward one subscriber delaying those behind it
-        self._delay: dict[str, Quantiles] = {}
 
     # -- the loop's side ------------------------------------------------------------------
-    def put(self, publisher: Any, data: bytes, *, always: bool = False, label: str = "",
-            lazy: bool = False) -> bool:
+    def put(self, publisher: Any, data: bytes, *, always: bool = False) -> bool:
         """Queue ``publisher.put(data)``; False (counted in ``overflow``) when the queue is
-        full, unless ``always`` (stats, events: small and rare, and they carry the count).
-        ``label``: time it from here to Zenoh's put returning (``tx.delay.<label>``).
-        ``lazy``: the lane of messages no rig process waits for (module doc)."""
+        full, unless ``always`` (stats, events: small and rare, and they carry the count)."""
         with self._cond:
             if self._closed:
                 raise RuntimeError(f"{self.name}: put after close")
-            q = self._lazy if lazy else self._q
-            depth = len(self._q) + len(self._lazy)
-            if depth >= self.capacity and not always:
+            q = self._q
+            if len(q) >= self.capacity and not always:
                 self.overflow += 1
                 return False
-            q.append((publisher, data, time.monotonic_ns() if label else 0, label))
+            q.append((publisher, data))
             self.queued += 1
-            self.lazy_queued += lazy
-            if depth + 1 > self.depth_max:
-                self.depth_max = depth + 1
-            if self._threads[lazy] is None:
-                th = self._threads[lazy] = threading.Thread(
-                    target=self._run, args=(lazy,), daemon=True,
-                    name=self.name + ("-lazy" if lazy else ""))
-                th.start()
-            elif self._sleeping[lazy]:
-                self._wake[lazy].notify()
+            if len(q) > self.depth_max:
+                self.depth_max = len(q)
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
+                self._thread.start()
+            elif self._sleeping:
+                self._cond.notify()
         return True
 
-    def hand_over(self, bound_ns: int = HAND_OVER_NS, *, lazy: bool = False) -> None:
+    def hand_over(self, bound_ns: int = HAND_OVER_NS) -> None:
         """(The loop, after it queued messages.) Let the thread make the puts now, as the
         loop's own puts used to be made, by waiting (GIL released) until it has handed the
         queue to Zenoh: at most ``bound_ns``, and not at all while a put is held (started
         more than ``bound_ns`` ago: congestion), so a put still never holds the loop.
         Without this the thread got the GIL only when the loop next slept, after the rest
-        of the instant's work: messages left later than the loop's own puts had.
-        ``lazy``: wait for the lazy lane too (a backlog), else for the other lane only."""
+        of the instant's work: messages left later than the loop's own puts had."""
         t = time.monotonic_ns()
         deadline = t + bound_ns
         with self._cond:
-            while self.error is None and (self.queued - self.lazy_queued
-                                          != self.sent - self.lazy_sent
-                                          or (lazy and self.queued != self.sent)):
+            while self.queued != self.sent and self.error is None:
                 p = self._put_t
                 if p and t - p > bound_ns:
                     return  # held by congestion: the loop goes on
-                for lane in (False, True) if lazy else (False,):
-                    if self._sleeping[lane]:
-                        self._wake[lane].notify()
+                if self._sleeping:
+                    self._cond.notify()
                 left = deadline - t
                 if left <= 0:
                     return
@@ -173,7 +136,7 @@ class PutSender:
         with self._cond:
             while self.queued != self.sent and self.error is None:
                 left = deadline - time.monotonic()
-                if left <= 0 or self._threads == [None, None]:
+                if left <= 0 or self._thread is None:
                     return False
                 self._cond.wait(left)
             return self.queued == self.sent
@@ -183,60 +146,44 @@ class PutSender:
         done = self.flush(timeout_s)
         with self._cond:
             self._closed = True
-            for w in self._wake:
-                w.notify_all()
-            threads = [t for t in self._threads if t is not None]
-        for th in threads:
+            self._cond.notify_all()
+            th = self._thread
+        if th is not None:
             th.join(max(0.0, timeout_s) if done else 0.1)
         return done
 
     def figures(self) -> dict[str, float]:
         """``tx.*`` values for ServiceStats (cumulative over the session)."""
         with self._cond:
-            v = {"tx.queued": float(self.queued), "tx.overflow": float(self.overflow),
-                 "tx.depth_max": float(self.depth_max),
-                 "tx.put_max_ns": float(self.put_max_ns), "tx.blocked": float(self.blocked),
-                 "tx.blocked_ns": float(self.blocked_ns)}
-            delays = list(self._delay.items())
-        for label, dq in sorted(delays):  # the thread adds only under the lock: a copy
-            if dq:
-                v[f"tx.delay.{label}.p99_ns"] = dq.percentile(99)
-                v[f"tx.delay.{label}.max_ns"] = float(dq.max or 0)
-        return v
+            return {"tx.queued": float(self.queued), "tx.overflow": float(self.overflow),
+                    "tx.depth_max": float(self.depth_max),
+                    "tx.put_max_ns": float(self.put_max_ns), "tx.blocked": float(self.blocked),
+                    "tx.blocked_ns": float(self.blocked_ns)}
 
     # -- the thread -------------------------------------------------------------------
-    def _run(self, lazy: bool) -> None:
-        """One lane's thread (``lazy``: the lazy lane's)."""
-        cond, wake = self._cond, self._wake[lazy]
-        q = self._lazy if lazy else self._q
+    def _run(self) -> None:
+        cond, q = self._cond, self._q
         while True:
             with cond:
                 while not q and not self._closed:
-                    self._sleeping[lazy] = True
-                    wake.wait()
-                    self._sleeping[lazy] = False
+                    self._sleeping = True
+                    cond.wait()
+                    self._sleeping = False
                 if not q:
                     return  # closed and drained
                 batch = list(q)
                 q.clear()
             longest = 0
             blocked = blocked_ns = 0
-            timed: list[tuple[str, int]] = []
-            for pub, data, queued_t, label in batch:
-                t = time.monotonic_ns()
-                if not lazy:  # what hand_over looks at: a held put of the lane it waits for
-                    self._put_t = t
+            for pub, data in batch:
+                t = self._put_t = time.monotonic_ns()
                 try:
                     pub.put(data)
                 except Exception as exc:  # the session closed under us: say so, go on
                     if self.error is None:
                         self.error = f"{type(exc).__name__}: {exc}"
-                if not lazy:
-                    self._put_t = 0
-                end = time.monotonic_ns()
-                d = end - t
-                if label:
-                    timed.append((label, end - queued_t))
+                self._put_t = 0
+                d = time.monotonic_ns() - t
                 if d > longest:
                     longest = d
                 if d > BLOCKED_NS:
@@ -244,32 +191,21 @@ class PutSender:
                     blocked_ns += d
             with cond:
                 self.sent += len(batch)
-                if lazy:
-                    self.lazy_sent += len(batch)
                 self.put_max_ns = max(self.put_max_ns, longest)
                 self.blocked += blocked
                 self.blocked_ns += blocked_ns
-                for label, late in timed:
-                    dq = self._delay.get(label)
-                    if dq is None:
-                        dq = self._delay[label] = Quantiles()
-                    dq.add(late)
                 cond.notify_all()
 
 
 class QueuedPublisher:
     """A Zenoh publisher whose ``put`` goes through a :class:`PutSender`."""
 
-    __slots__ = ("always", "label", "lazy", "publisher", "sender")
+    __slots__ = ("always", "publisher", "sender")
 
-    def __init__(self, sender: PutSender, publisher: Any, *, always: bool = False,
-                 label: str = "", lazy: bool = False) -> None:
+    def __init__(self, sender: PutSender, publisher: Any, *, always: bool = False) -> None:
         self.sender = sender
         self.publisher = publisher
         self.always = always
-        self.label = label
-        self.lazy = lazy
 
     def put(self, data: bytes) -> None:
-        self.sender.put(self.publisher, data, always=self.always, label=self.label,
-                        lazy=self.lazy)
+        self.sender.put(self.publisher, data, always=self.always)

@@ -33,9 +33,6 @@ __all__ = [
 DEFAULT_PRIORITIES: dict[str, int] = {
     "ft_sensor": 45, "robot_server": 45, "emulator": 45, "controller": 40, "plant": 35,
     "recorder": 20, "clock": 20,
-    # A controller the user swapped in (a process the launcher starts, not a host of
-    # ours): what the launcher gives it (services/launch/networked.py).
-    "swapped_controller": 40,
 }
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 ENV_DISABLE = "FORCEHIL_NO_RT"

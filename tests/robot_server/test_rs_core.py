@@ -397,20 +397,3 @@ def test_arm_slide_tracks_the_twist_and_holds_the_tool_orientation(name: str) ->
     # Pure velocity control keeps the tilt; the hold decays it like exp(-2/s * t).
     assert drift_free > 0.9 * tilt
     assert drift_held < 0.15 * tilt
-
-
-def test_realtime_delivery_log_names_each_command_and_changes_nothing() -> None:
-    # A realtime host sets link_deliveries to time each application on the wall clock;
-    # the log holds stamp + the drawn delay, and the outputs are the ones without it.
-    def run(log: list[tuple[Topic, int]] | None) -> Rig:
-        rig = _rig(_cfg(command_link=LinkConfig(delay_ms=20.0)))
-        rig.core.link_deliveries = log
-        for i in range(3):
-            rig.at(i * 10 * MS, Topic.COMMAND, command(i, i * 10 * MS, (0.05, 0, 0, 0, 0, 0)))
-        rig.run_until(80 * MS)
-        return rig
-
-    log: list[tuple[Topic, int]] = []
-    logged, plain = run(log), run(None)
-    assert [m for _, m in logged.outputs] == [m for _, m in plain.outputs]
-    assert log == [(Topic.COMMAND, i * 10 * MS + 20 * MS) for i in range(3)]

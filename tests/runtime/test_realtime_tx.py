@@ -78,19 +78,13 @@ def test_sender_keeps_order_across_publishers() -> None:
     assert tx.figures()["tx.overflow"] == 0.0
 
 
-def _held(capacity: int, first: bytes) -> tuple[_Gate, PutSender]:
-    """A sender whose thread waits inside its first put (``first``) at a closed gate."""
-    gate = _Gate()
-    tx = PutSender(capacity=capacity)
-    QueuedPublisher(tx, gate).put(first)
-    assert gate.entered.wait(10.0)
-    return gate, tx
-
-
 def test_a_blocked_put_never_blocks_the_caller_and_overflow_is_counted() -> None:
-    gate, tx = _held(10, b"first")
+    gate = _Gate()
+    tx = PutSender(capacity=10)
     data = QueuedPublisher(tx, gate)
     stats = QueuedPublisher(tx, gate, always=True)
+    data.put(b"first")
+    assert gate.entered.wait(10.0)  # the thread now waits inside the first put
     t = time.monotonic()
     for i in range(25):  # 10 fit, 15 are dropped and counted
         data.put(b"d%d" % i)
@@ -285,55 +279,3 @@ def test_a_stalled_subscriber_holds_neither_the_timers_nor_the_recording(
     print(f"timers {len(core.fired)}, largest gap {max(gaps) / 1e6:.1f} ms, longest put "
           f"{v['tx.put_max_ns'] / 1e6:.0f} ms, queue max {v['tx.depth_max']:.0f}; "
           f"stalled subscriber: {out.strip()}")
-
-
-def test_labelled_puts_are_timed_from_queue_to_zenoh() -> None:
-    # A put held in Zenoh delays what is queued behind it: tx.delay.<label> shows it.
-    gate = _Gate()
-    tx = PutSender(capacity=100)
-    held = QueuedPublisher(tx, gate, label="truth")
-    behind = QueuedPublisher(tx, gate, label="wrench")
-    plain = QueuedPublisher(tx, gate)  # stats and events: not timed
-    held.put(b"0")
-    behind.put(b"1")
-    plain.put(b"2")
-    time.sleep(0.05)  # the thread holds the first put at the closed gate
-    gate.open.set()
-    assert tx.close(10.0)
-    v = tx.figures()
-    assert v["tx.delay.wrench.max_ns"] >= 40e6 and v["tx.delay.truth.p99_ns"] >= 40e6
-    assert not [k for k in v if k.startswith("tx.delay.") and ".." in k]
-    assert sorted(k for k in v if k.startswith("tx.delay.")) == [
-        "tx.delay.truth.max_ns", "tx.delay.truth.p99_ns",
-        "tx.delay.wrench.max_ns", "tx.delay.wrench.p99_ns"]
-
-
-def test_a_held_lazy_put_holds_neither_the_other_lane_nor_the_hand_over() -> None:
-    # A truth put held toward a recorder no longer delays a wrench queued after it.
-    lazy_gate, tx = _Gate(), PutSender(capacity=100)
-    lazy = QueuedPublisher(tx, lazy_gate, lazy=True)
-    lazy.put(b"l0")
-    assert lazy_gate.entered.wait(10.0)  # the lazy lane's thread is held
-    lazy.put(b"l1")
-    got: list[bytes] = []
-    urgent = QueuedPublisher(tx, _Sink(got))
-    for i in range(3):
-        urgent.put(b"u%d" % i)
-    for _ in range(2000):  # bounded: 10 s
-        tx.hand_over()
-        if len(got) == 3:
-            break
-        time.sleep(0.005)
-    assert got == [b"u0", b"u1", b"u2"]  # all sent while l0 is still held
-    assert tx.pending() == 2 and tx.lazy_queued - tx.lazy_sent == 2
-    lazy_gate.open.set()
-    assert tx.close(10.0)
-    assert lazy_gate.got == [b"l0", b"l1"] and tx.lazy_sent == 2  # per lane, in order
-
-
-class _Sink:
-    def __init__(self, got: list[bytes]) -> None:
-        self.got = got
-
-    def put(self, data: bytes) -> None:
-        self.got.append(data)
