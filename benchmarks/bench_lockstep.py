@@ -95,14 +95,18 @@ def _worker(case: str, seconds: float, out: str, mode: str = "hosted") -> dict[s
                 "act_inst": summ.activations / max(1, summ.instants),
                 "inst_per_sim_s": summ.instants / seconds, "wall_s": wall, "remote_wait": 0.0,
                 "hosts": {}}
-    orig = ls.ClockMaster.run
+    from services.runtime import hosted
 
-    def run(self: Any) -> Any:
-        s = orig(self)
-        captured["summary"] = s
-        return s
+    def capturing(orig: Any) -> Any:
+        def run(self: Any) -> Any:
+            s = orig(self)
+            captured["summary"] = s
+            return s
+        return run
 
-    ls.ClockMaster.run = run  # type: ignore[method-assign]
+    # hosted with the built-in controller: HostedMaster; the other modes: ClockMaster
+    ls.ClockMaster.run = capturing(ls.ClockMaster.run)  # type: ignore[method-assign]
+    hosted.HostedMaster.run = capturing(hosted.HostedMaster.run)  # type: ignore[method-assign]
     kw: dict[str, Any] = {"recorder_process": True} if mode == "recproc" else {}
     run_scenario(s, "lockstep", out, separate=mode == "separate",
                  controller_cmd=EXTERNAL_CMD if mode == "external" else None, **kw)

@@ -48,6 +48,7 @@ from services.launch.control import (
 )
 from services.launch.environment import child_command, controller_env, role_env
 from services.launch.errors import RunFailed
+from services.launch.hosted_run import hosted_master
 from services.launch.progress import Progress
 from services.launch.supervise import CONTROLLER_GRACE_S
 from services.launch.topology import NetworkOptions, topology
@@ -57,6 +58,7 @@ from services.recorder.outputs import RecorderSink, finish_run, run_metadata
 from services.ros2 import BRIDGE_TOKEN, NODE_PROCESS, bridge_command
 from services.runtime.external import ControllerSilent, ExternalController
 from services.runtime.host import DEFAULT_WAIT_TIMEOUT_S, HostOptions
+from services.runtime.hosted import HostedMaster
 from services.runtime.local_host import LocalHost, local_hosts
 from services.runtime.lockstep import ClockMaster, LockstepSummary
 from services.runtime.participants import InProcessParticipant, LockstepError, spec_of
@@ -307,14 +309,20 @@ class _Rig:
             raise RunFailed(f"services {missing} not alive within 120 s")
         if self.recorder_process:
             self.recorder_sees([*self.names, *(["controller"] if self.external else [])])
-        local = self._local_participants() if self.hosted else []
-        local_names = {lp.spec.name for lp in local}
-        specs = [p for p in participant_specs(not self.external) if p.name not in local_names]
-        master = ClockMaster(self.session, self.s.rig, specs, self.s.duration_ns,
-                             start_timeout_s=120.0, local=local,
-                             record=self.beside.sink if self.beside is not None else None,
-                             tap=self.beside.tap if self.beside is not None else None,
-                             stop=self.watch.decided if self.watch is not None else None)
+        master: ClockMaster | HostedMaster
+        local: list[Any]
+        if self.hosted and not self.external and self.beside is not None:
+            master, local = hosted_master(self)  # the emulated hardware on the in-process loop
+        else:
+            local = self._local_participants() if self.hosted else []
+            local_names = {lp.spec.name for lp in local}
+            specs = [p for p in participant_specs(not self.external)
+                     if p.name not in local_names]
+            master = ClockMaster(self.session, self.s.rig, specs, self.s.duration_ns,
+                                 start_timeout_s=120.0, local=local,
+                                 record=self.beside.sink if self.beside is not None else None,
+                                 tap=self.beside.tap if self.beside is not None else None,
+                                 stop=self.watch.decided if self.watch is not None else None)
         summary = self.summary = self._drive(master, local)
         published: dict[str, int] = {}
         for k, v in summary.published.items():
@@ -322,14 +330,14 @@ class _Rig:
             published[topic] = published.get(topic, 0) + v
         return published
 
-    def _drive(self, master: ClockMaster, local: list[InProcessParticipant]) -> LockstepSummary:
+    def _drive(self, master: ClockMaster | HostedMaster, local: list[Any]) -> LockstepSummary:
         result: dict[str, Any] = {}
 
         def drive() -> None:
             try:
                 with contextlib.ExitStack() as stack:
                     for lp in local:
-                        stack.enter_context(lp)  # type: ignore[arg-type]
+                        stack.enter_context(lp)
                     result["summary"] = master.run()
             except LockstepError as exc:
                 result["error"] = str(exc)

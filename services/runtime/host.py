@@ -55,6 +55,8 @@ __all__ = [
     "HostOptions",
     "ServiceHost",
     "Stopped",
+    "answer_unlock",
+    "core_stats_values",
     "percentile",
 ]
 
@@ -187,14 +189,8 @@ class ServiceHost(ABC):
         self.emit(Topic.EVENTS, "", ev)
 
     def _stats_values(self) -> dict[str, float]:
-        v: dict[str, float] = {"invalid": float(self.invalid_count)}
-        for t, n in self.core.rejected.items():
-            v[f"rejected.{t}"] = float(n)
+        v = core_stats_values(self.core, self.invalid_count)
         self._runtime_stats(v)
-        latencies = getattr(self.core, "link_latencies", None)
-        if callable(latencies):
-            for name, val in dict(latencies()).items():
-                v[f"link.{name}"] = float(val)
         return v
 
     @abstractmethod
@@ -309,20 +305,11 @@ class ServiceHost(ABC):
             return
         with self.inbox.cond:
             queries, self._queries = self._queries, []
-        unlock = self.core.unlock  # type: ignore[attr-defined]
         t0 = self.opt.t0_ns or 0
         for arrival, query in queries:
             now = at_ns if at_ns is not None else max(arrival - t0, self._now)
             self._now = max(self._now, now)
-            reply, outs = unlock(now, "request")
-            self.publish(outs)
-            try:
-                query.reply(query.key_expr, encode(reply))
-            except Exception as exc:  # the asker may be gone: the unlock stands
-                print(f"service host {self.name}: unlock reply failed: "
-                      f"{type(exc).__name__}: {exc}", file=sys.stderr)
-            finally:
-                query.drop()
+            answer_unlock(self.core, query, now, self.publish)
 
     def request_stop(self) -> None:
         with self.inbox.cond:
@@ -365,3 +352,32 @@ class ServiceHost(ABC):
         finally:
             for sub in subs:
                 sub.undeclare()
+
+
+def core_stats_values(core: ServiceCore, invalid: int) -> dict[str, float]:
+    """What every host reports of its core in ``ServiceStats``: payloads that did not
+    decode, messages the core rejected per topic, its links' realised latencies."""
+    v: dict[str, float] = {"invalid": float(invalid)}
+    for t, n in core.rejected.items():
+        v[f"rejected.{t}"] = float(n)
+    latencies = getattr(core, "link_latencies", None)
+    if callable(latencies):
+        for name, val in dict(latencies()).items():
+            v[f"link.{name}"] = float(val)
+    return v
+
+
+def answer_unlock(core: ServiceCore, query: Any, now_ns: int,
+                  publish: Callable[[list[Outbound]], None]) -> None:
+    """Apply one ``robot/unlock`` request to ``core`` at ``now_ns`` and reply. Its events
+    go out (``publish``) before the reply, so whoever got an accepted reply finds the
+    ``unlocked`` event already published."""
+    reply, outs = core.unlock(now_ns, "request")  # type: ignore[attr-defined]
+    publish(outs)
+    try:
+        query.reply(query.key_expr, encode(reply))
+    except Exception as exc:  # the asker may be gone: the unlock stands
+        print(f"service host {core.name}: unlock reply failed: "
+              f"{type(exc).__name__}: {exc}", file=sys.stderr)
+    finally:
+        query.drop()

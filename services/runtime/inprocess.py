@@ -31,7 +31,8 @@ them to its next activation) never change the order it handles messages in.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from abc import abstractmethod
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from protocol import Message, Topic, encode, key
@@ -52,6 +53,8 @@ __all__ = [
     "CascadeError",
     "InprocessSummary",
     "LockstepContractError",
+    "Publish",
+    "RoundCore",
     "RuntimeContractError",
     "Sink",
     "order_cores",
@@ -60,6 +63,29 @@ __all__ = [
 
 #: ``sink(key, message, encoded_bytes)``: receives every published message.
 Sink = Callable[[str, Message, bytes], None]
+#: Publishes a core's messages at the current instant (handed to an activation hook).
+Publish = Callable[[list[Outbound]], None]
+
+
+class RoundCore(ServiceCore):
+    """A stand-in for a core that runs elsewhere (another process): each activation is
+    one call, :meth:`run_round`, with the activation's deliveries, sorted, and whether
+    its timer is due; what it returns is published at that instant, as the core's own.
+
+    The contract checks are the real core's host's to make, not this loop's: they
+    need the core's state between deliveries, which a stand-in does not have.
+    """
+
+    @abstractmethod
+    def run_round(self, deliveries: list[Delivery], now_ns: int,
+                  timer_due: bool) -> list[Outbound]:
+        """One activation at ``now_ns`` (``deliveries`` sorted by the schedule's order)."""
+
+    def on_message(self, topic: Topic, message: Message, now_ns: int) -> list[Outbound]:
+        raise TypeError(f"{self.name}: a RoundCore is driven by run_round only")
+
+    def on_timer(self, now_ns: int) -> list[Outbound]:
+        raise TypeError(f"{self.name}: a RoundCore is driven by run_round only")
 
 
 class LockstepContractError(RuntimeContractError):
@@ -91,6 +117,7 @@ def run_inprocess(
     max_passes: int = DEFAULT_MAX_PASSES,
     check_contract: bool = True,
     stop: Callable[[], bool] | None = None,
+    before: Mapping[str, Callable[[int, Publish], None]] | None = None,
 ) -> InprocessSummary:
     """Run ``cores`` from ``start_ns`` to ``until_ns`` (inclusive); see the module doc.
 
@@ -99,10 +126,16 @@ def run_inprocess(
 
     stop: asked after every instant; True ends the run there (a decided run,
     ``services.recorder.decided``), with ``summary.stopped_early`` set.
+    before: ``{core name: hook(now_ns, publish)}``, called at the start of each of that
+    core's activations (an operator's request, such as an unlock, taking effect at the
+    instant it is seen); what it publishes is the core's own.
+    A :class:`RoundCore` among ``cores`` is activated by one ``run_round`` call.
     """
     if until_ns < start_ns:
         raise ValueError(f"until_ns {until_ns} is before start_ns {start_ns}")
     run = _Run(order_cores(cores), sink, rig, check_contract)
+    for name, hook in (before or {}).items():
+        run.before[names_index(run.ordered, name)] = hook
     summary = run.summary
     summary.final_ns = start_ns
     names = [c.name for c in run.ordered]
@@ -142,6 +175,8 @@ class _Run:
         self.sink_bytes = bool(getattr(sink, "needs_bytes", True))
         n = len(ordered)
         self.lazy = [c.lazy for c in ordered]
+        self.round_core = [isinstance(c, RoundCore) for c in ordered]
+        self.before: list[Callable[[int, Publish], None] | None] = [None] * n
         self.passive = [frozenset(Topic(t) for t in c.passive_inputs) for c in ordered]
         for c, ps in zip(ordered, self.passive, strict=True):
             extra = ps - {Topic(t) for t in c.inputs}
@@ -199,6 +234,12 @@ class _Run:
         core = self.ordered[i]
         summary = self.summary
         summary.activations += 1
+        hook = self.before[i]
+        if hook is not None:
+            hook(T, lambda outs: self.publish(i, outs, T))
+        if self.round_core[i]:
+            self.run_round(i, T)
+            return
         p = self.pending[i]
         if p:
             self.pending[i] = []
@@ -213,6 +254,19 @@ class _Run:
             if outs:
                 self.publish(i, outs, T)
             self.set_wake(i, T)
+
+    def run_round(self, i: int, T: int) -> None:
+        core = self.ordered[i]
+        assert isinstance(core, RoundCore)
+        p, self.pending[i] = self.pending[i], []
+        sort_deliveries(p)
+        self.summary.deliveries += len(p)
+        due = self.wake[i] == T
+        self.summary.timers += due
+        outs = core.run_round(p, T, due)
+        if outs:
+            self.publish(i, outs, T)
+        self.set_wake(i, T)
 
     def deliver(self, i: int, p: list[Delivery], T: int) -> None:
         core = self.ordered[i]
@@ -292,3 +346,11 @@ class _Run:
                 "earlier pass would sort after later ones; lockstep (which handles them "
                 "together, sorted) cannot reproduce the order"
             )
+
+
+def names_index(ordered: Sequence[ServiceCore], name: str) -> int:
+    """The index of the core called ``name`` in ``ordered`` (a clear error if none)."""
+    for i, c in enumerate(ordered):
+        if c.name == name:
+            return i
+    raise ValueError(f"no core named {name!r} among {[c.name for c in ordered]}")

@@ -9,9 +9,12 @@ from services.core import Outbound, ServiceCore
 from services.runtime.inprocess import (
     CascadeError,
     LockstepContractError,
+    Publish,
+    RoundCore,
     RuntimeContractError,
     run_inprocess,
 )
+from services.runtime.schedule import Delivery
 from tests.support.toycores import MS, ToyPlant, toy_set
 
 
@@ -201,3 +204,86 @@ def test_real_cores_passive_inputs_hold_the_contract() -> None:
     cores = build_cores(s)
     assert all(c.passive_inputs for c in cores)
     run_inprocess(cores, s.duration_ns)  # raises on a broken contract
+
+
+class _DeferringStandIn(RoundCore):
+    """Drives a real core as a lockstep host in another process would (without the
+    process): passive-only activations are held back, and each round handles the held
+    messages at their own instants, then this round's, then the timer."""
+
+    def __init__(self, core: ServiceCore) -> None:
+        super().__init__()
+        self.core = core
+        self.name, self.inputs, self.outputs = core.name, core.inputs, core.outputs
+        self.passive_inputs = core.passive_inputs
+        self.held: list[Delivery] = []
+        self.rounds = 0
+        self.handled = 0
+
+    def start(self, now_ns: int) -> list[Outbound]:
+        return self.core.start(now_ns)
+
+    def run_round(self, deliveries: list[Delivery], now_ns: int,
+                  timer_due: bool) -> list[Outbound]:
+        self.held.extend(deliveries)
+        if not timer_due and all(d[3] in self.passive_inputs for d in deliveries):
+            return []
+        self.rounds += 1
+        outs: list[Outbound] = []
+        held, self.held = self.held, []
+        self.handled += len(held)
+        for stamp, _src, _seq, topic, msg in held:
+            assert not outs or stamp == now_ns, "a passive input published something"
+            outs += self.core.on_message(topic, msg, stamp)
+        if self.core.next_wakeup_ns() == now_ns:
+            outs += self.core.on_timer(now_ns)
+        return outs
+
+    def next_wakeup_ns(self) -> int | None:
+        return self.core.next_wakeup_ns()
+
+
+@pytest.mark.parametrize("case", [("default", "plant=spring1d"), ("group3_flat", "plant=spring1d")])
+def test_a_round_core_that_defers_passive_inputs_reproduces_the_run(case: tuple[str, str]) -> None:
+    """Hosted lockstep's controller stand-in: one call per activation, passive-only ones
+    deferred to the next round, gives the in-process run message for message."""
+    from services.assembly import build_cores
+    from services.config.scenario import load_scenario
+
+    s = load_scenario(case[0], [case[1]], duration_s=1.0)
+
+    def run(stand_in: bool) -> tuple[list[tuple[str, bytes]], _DeferringStandIn | None]:
+        cores = build_cores(s)
+        wrap = _DeferringStandIn(cores[-1]) if stand_in else None
+        got: list[tuple[str, bytes]] = []
+        run_inprocess([*cores[:-1], wrap] if wrap else cores, s.duration_ns,
+                      lambda k, m, b: got.append((k, b)))
+        return got, wrap
+
+    plain, _ = run(False)
+    hosted, wrap = run(True)
+    assert wrap is not None and 0 < wrap.rounds
+    assert any(k.endswith("robot/command") for k, _ in plain)
+    assert hosted == plain
+    # every input reached the stand-in once: handled in a round, or held for the flush
+    inputs = sum(1 for k, _ in plain if k.endswith(("ft/wrench", "robot/state")))
+    assert wrap.handled + len(wrap.held) == inputs
+
+
+def test_an_activation_hook_runs_first_and_publishes_as_the_core() -> None:
+    a = Probe("plant", (), fire=(0, 2 * MS))
+    b = Probe("ft_sensor", (Topic.EVENTS,))
+    seen: list[int] = []
+
+    def hook(now: int, publish: Publish) -> None:
+        seen.append(now)
+        if now == 2 * MS:
+            publish([a._msg(Topic.EVENTS, now)])
+
+    got: list[str] = []
+    run_inprocess([a, b], 3 * MS, lambda k, m, _: got.append(f"{m.source}@{m.stamp_ns}"),
+                  before={"plant": hook})
+    assert seen == [0, 2 * MS]  # the plant's activations only
+    assert got == ["plant@0", f"plant@{2 * MS}", f"plant@{2 * MS}"]
+    with pytest.raises(ValueError, match="no core named 'nobody'"):
+        run_inprocess([a, b], MS, before={"nobody": hook})
