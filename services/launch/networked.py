@@ -311,7 +311,7 @@ class _Rig:
             self.recorder_sees([*self.names, *(["controller"] if self.external else [])])
         master: ClockMaster | HostedMaster
         local: list[Any]
-        if self.hosted and not self.external and self.beside is not None:
+        if self.hosted and self.beside is not None:
             master, local = hosted_master(self)  # the emulated hardware on the in-process loop
         else:
             local = self._local_participants() if self.hosted else []

@@ -99,6 +99,8 @@ class ExternalController(InProcessParticipant):
         self._last_bad: tuple[bytes, str] | None = None
         self._sub: Any = None
         self._sample_keys: tuple[str, ...] = ()
+        #: wall time spent waiting for replies (s)
+        self.wait_s = 0.0
 
     # -- zenoh side ---------------------------------------------------------------------
     def __enter__(self) -> ExternalController:
@@ -158,14 +160,21 @@ class ExternalController(InProcessParticipant):
         """Payloads on the command key that failed validation, so far."""
         return self._rejected
 
+    @property
+    def forwarded(self) -> int:
+        """Valid commands handed to the robot server, so far."""
+        return self._forwarded
+
     def _wait_reply(self, want: int, t_ns: int) -> list[_Arrival]:
         """Block (bounded) until the reply to sample ``want``; pop what came up to it."""
+        t0 = time.perf_counter()
         deadline = time.monotonic() + self._timeout_s
         with self._cond:
             while True:
                 for i, (_, _, reply) in enumerate(self._arrived):
                     if reply >= want:
                         got, self._arrived = self._arrived[: i + 1], self._arrived[i + 1:]
+                        self.wait_s += time.perf_counter() - t0
                         return got
                 left = deadline - time.monotonic()
                 gone = not self._alive()

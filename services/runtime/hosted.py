@@ -31,6 +31,7 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
+from abc import abstractmethod
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -65,31 +66,22 @@ from services.runtime.participants import (
 from services.runtime.schedule import Delivery
 from services.runtime.zenoh_session import LivelinessWatcher, announce
 
-__all__ = ["HostedMaster", "RemoteController"]
+__all__ = ["ControllerStandIn", "HostedMaster", "RemoteController"]
 
 #: What a hosted run puts on Zenoh of the hosted cores' own messages, beside the
 #: controller's inputs: for whoever watches the rig (rare and small).
 WIRE_TOPICS = frozenset((Topic.EVENTS, Topic.STATS))
 
 
-class RemoteController(RoundCore):
-    """The controller participant in another process, as a core of the loop (see the
-    module docstring). Use as a context manager (its publishers and subscribers).
-
-    participants: every participant's name (round 0 tells the host who they are).
-    record: sees the ticks this sends (the recording); tap: every ``StepDone``
-    payload before it is used. alive: whether the controller's process still runs.
-    """
+class ControllerStandIn(RoundCore):
+    """The controller in another process, as a core of the loop: what
+    :class:`HostedMaster` needs of it beside :class:`~services.runtime.inprocess.RoundCore`.
+    Use as a context manager (its publishers and subscribers)."""
 
     lazy = False
 
     def __init__(self, session: zenoh.Session, rig: str, spec: ParticipantSpec,
-                 participants: Sequence[str], *,
-                 round_timeout_s: float = DEFAULT_ROUND_TIMEOUT_S,
-                 start_timeout_s: float = DEFAULT_START_TIMEOUT_S,
-                 record: Sink | None = None,
-                 tap: Callable[[str, bytes], None] | None = None,
-                 alive: Callable[[], bool] = lambda: True) -> None:
+                 express_topics: frozenset[Topic] = frozenset()) -> None:
         super().__init__()
         if Topic.COMMAND not in spec.outputs:
             raise ValueError(f"spec: {spec.name} must publish {Topic.COMMAND.value}")
@@ -100,6 +92,78 @@ class RemoteController(RoundCore):
         self._passive = frozenset(spec.passive)
         self._session = session
         self._rig = rig
+        self._express = express_topics
+        self._pubs: dict[Topic, Any] = {}
+        #: last seq sent per (producer, topic value)
+        self._sent: dict[tuple[str, str], int] = {}
+        #: wall time spent waiting for the controller, and the ticks sent
+        self.wait_s = 0.0
+        self.ticks_sent = 0
+        self.rounds = 0
+
+    def _declare_inputs(self, stack: contextlib.ExitStack) -> None:
+        """Publishers for the controller's inputs, toward other processes only. Batched
+        (~5 µs a put against ~30-60 µs express) unless in ``express_topics``: an express
+        put takes the batch before it out with it."""
+        for t in self.inputs:
+            pub = self._session.declare_publisher(
+                key(self._rig, Topic(t)), express=Topic(t) in self._express,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                allowed_destination=zenoh.Locality.REMOTE)
+            self._pubs[Topic(t)] = pub
+            stack.callback(pub.undeclare)
+
+    def _send(self, deliveries: list[Delivery]) -> bool:
+        """Put ``deliveries`` on Zenoh, in order; whether one is not passive (work)."""
+        work = False
+        passive = self._passive
+        for _stamp, _src, seq, topic, msg in deliveries:
+            self._pubs[topic].put(encode(msg))
+            self._sent[(msg.source, topic.value)] = seq
+            work = work or topic not in passive
+        return work
+
+    @abstractmethod
+    def wait_alive(self, timeout_s: float) -> None:
+        """Until the controller can take the first round (bounded; raises if not)."""
+
+    @abstractmethod
+    def finish(self, t_ns: int) -> list[tuple[Topic, DecodeError]]:
+        """The run ended at ``t_ns``: the controller handles what it still holds.
+        Returns payloads for ``handover_to`` that came after the last round (it counts
+        them: its statistics then hold every one)."""
+
+    @property
+    def payloads_rejected(self) -> int:
+        """Payloads from the controller that did not decode (``handover_to`` counts them)."""
+        return 0
+
+    @abstractmethod
+    def stop(self, t_ns: int) -> None:
+        """Tell the controller the run is over (also after a failure)."""
+
+    @abstractmethod
+    def published(self) -> dict[str, int]:
+        """What the controller published that the recording must hold, topic -> last seq."""
+
+
+class RemoteController(ControllerStandIn):
+    """The built-in controller's :class:`~services.runtime.lockstep_host.LockstepHost`
+    in another process, round by round (see the module docstring).
+
+    participants: every participant's name (round 0 tells the host who they are).
+    record: sees the ticks this sends (the recording); tap: every ``StepDone``
+    payload before it is used. alive: whether the controller's process still runs.
+    """
+
+    def __init__(self, session: zenoh.Session, rig: str, spec: ParticipantSpec,
+                 participants: Sequence[str], *,
+                 round_timeout_s: float = DEFAULT_ROUND_TIMEOUT_S,
+                 start_timeout_s: float = DEFAULT_START_TIMEOUT_S,
+                 record: Sink | None = None,
+                 tap: Callable[[str, bytes], None] | None = None,
+                 alive: Callable[[], bool] = lambda: True) -> None:
+        super().__init__(session, rig, spec)
         self._participants = list(participants)
         self._round_timeout_s = round_timeout_s
         self._start_timeout_s = start_timeout_s
@@ -113,19 +177,13 @@ class RemoteController(RoundCore):
         self._bad: list[str] = []
         self._lost = False
         self._given = -1  # seq of the last command handed to the loop
-        #: last seq sent per (producer, topic value), and what the host was told of
-        self._sent: dict[tuple[str, str], int] = {}
+        #: what the host was last told of (the manifest)
         self._told: dict[tuple[str, str], int] = {}
         self._round = 0
         self._seq_tick = 0
         self._wake: int | None = None
         self._last_done: StepDone | None = None
-        self._pubs: dict[Topic, Any] = {}
         self._stack: contextlib.ExitStack | None = None
-        #: wall time spent waiting for the controller, and the ticks sent
-        self.wait_s = 0.0
-        self.ticks_sent = 0
-        self.rounds = 0
 
     # -- zenoh --------------------------------------------------------------------------
     def __enter__(self) -> RemoteController:
@@ -137,14 +195,8 @@ class RemoteController(RoundCore):
                 s.declare_subscriber(key(rig, Topic.COMMAND), self._on_command),
             ):
                 stack.callback(sub.undeclare)
-            # Batched puts (~5 µs against ~30-60 µs express): the express tick that
-            # follows them takes them out with it.
-            for t in self.inputs:
-                pub = s.declare_publisher(key(rig, Topic(t)), express=False,
-                                          congestion_control=zenoh.CongestionControl.BLOCK,
-                                          allowed_destination=zenoh.Locality.REMOTE)
-                self._pubs[Topic(t)] = pub
-                stack.callback(pub.undeclare)
+            # Batched: the express tick that follows them takes them out with it.
+            self._declare_inputs(stack)
             tick = s.declare_publisher(self._tick_key, express=True,
                                        congestion_control=zenoh.CongestionControl.BLOCK)
             self._pubs[Topic.CLOCK_TICK] = tick
@@ -255,12 +307,7 @@ class RemoteController(RoundCore):
 
     def run_round(self, deliveries: list[Delivery], now_ns: int,
                   timer_due: bool) -> list[Outbound]:
-        work = timer_due
-        passive = self._passive
-        for _stamp, _src, seq, topic, msg in deliveries:
-            self._pubs[topic].put(encode(msg))
-            self._sent[(msg.source, topic.value)] = seq
-            work = work or topic not in passive
+        work = self._send(deliveries) or timer_due
         if not work:
             return []  # the host takes them with its next round, at their own instants
         self.rounds += 1
@@ -270,13 +317,14 @@ class RemoteController(RoundCore):
     def next_wakeup_ns(self) -> int | None:
         return self._wake
 
-    def finish(self, t_ns: int) -> None:
+    def finish(self, t_ns: int) -> list[tuple[Topic, DecodeError]]:
         """The final flush (the host handles what it still holds, at its instants: by
         the contract that publishes nothing the loop consumes), then the stop tick."""
         if self._sent != self._told:
             r = self._tick(t_ns, {self.name: 0}, self._manifest())
             self._await(r, t_ns, self._round_timeout_s)
         self.stop(t_ns)
+        return []
 
     def stop(self, t_ns: int) -> None:
         """The stop tick: the host publishes its final statistics and exits."""
@@ -349,7 +397,7 @@ class HostedMaster:
     """
 
     def __init__(self, session: zenoh.Session, rig: str, cores: Sequence[ServiceCore],
-                 controller: RemoteController, until_ns: int, *,
+                 controller: ControllerStandIn, until_ns: int, *,
                  record: Sink | None = None, stop: Callable[[], bool] | None = None,
                  start_timeout_s: float = DEFAULT_START_TIMEOUT_S) -> None:
         self.session = session
@@ -389,8 +437,12 @@ class HostedMaster:
                                    stop=self._stop,
                                    before={robot.name: desk} if robot and desk else None)
                 t_end = ip.final_ns
-                ctl.finish(t_end)
+                late = ctl.finish(t_end)
                 wall = time.perf_counter() - t0
+                target = next((c for c in self.cores if c.name == ctl.handover_to), None)
+                for topic, err in late if target is not None else ():
+                    for ob in target.on_invalid(topic, err, t_end):  # type: ignore[union-attr]
+                        sink(key(rig, ob.topic), ob.message, b"")
             except LockstepError as exc:
                 self._fail(sink, t_end, str(exc))
                 raise
@@ -400,7 +452,8 @@ class HostedMaster:
             for c in self.cores:
                 sink(key(rig, Topic.STATS, c.name), ServiceStats(
                     seq=0, stamp_ns=t_end, source=c.name,
-                    values=core_stats_values(c, 0), notes=("lockstep",)), b"")
+                    values=core_stats_values(c, ctl.payloads_rejected if c.name == ctl.handover_to
+                                             else 0), notes=("lockstep",)), b"")
         published = {f"{c.name}/{t}": n - 1 for c in self.cores
                      for t, n in c.published_counts().items()}
         published.update({f"{ctl.name}/{t}": n for t, n in ctl.published().items()})

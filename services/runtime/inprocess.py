@@ -35,7 +35,7 @@ from abc import abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
-from protocol import Message, Topic, encode, key
+from protocol import DecodeError, Message, Topic, encode, key
 from services.core import DEFAULT_MAX_PASSES, Outbound, ServiceCore
 from services.runtime.schedule import (
     CascadeError,
@@ -76,10 +76,21 @@ class RoundCore(ServiceCore):
     need the core's state between deliveries, which a stand-in does not have.
     """
 
+    #: the core that gets :meth:`take_handover`'s messages (None: none)
+    handover_to: str | None = None
+
     @abstractmethod
     def run_round(self, deliveries: list[Delivery], now_ns: int,
                   timer_due: bool) -> list[Outbound]:
         """One activation at ``now_ns`` (``deliveries`` sorted by the schedule's order)."""
+
+    def take_handover(self) -> tuple[list[tuple[Topic, Message]],
+                                     list[tuple[Topic, DecodeError]]]:
+        """After :meth:`run_round`: messages for ``handover_to`` that are not this
+        core's publications (a swapped controller's replies, already recorded as they
+        arrived, on its own clock), delivered at this instant in the next pass; and
+        payloads that did not decode, which that core counts first at its activation."""
+        return [], []
 
     def on_message(self, topic: Topic, message: Message, now_ns: int) -> list[Outbound]:
         raise TypeError(f"{self.name}: a RoundCore is driven by run_round only")
@@ -136,6 +147,9 @@ def run_inprocess(
     run = _Run(order_cores(cores), sink, rig, check_contract)
     for name, hook in (before or {}).items():
         run.before[names_index(run.ordered, name)] = hook
+    for i, c in enumerate(run.ordered):
+        if isinstance(c, RoundCore) and c.handover_to is not None:
+            run.handover[i] = names_index(run.ordered, c.handover_to)
     summary = run.summary
     summary.final_ns = start_ns
     names = [c.name for c in run.ordered]
@@ -177,6 +191,10 @@ class _Run:
         self.lazy = [c.lazy for c in ordered]
         self.round_core = [isinstance(c, RoundCore) for c in ordered]
         self.before: list[Callable[[int, Publish], None] | None] = [None] * n
+        #: a RoundCore's handover target, and payloads a core counts at its activation
+        self.handover: list[int | None] = [None] * n
+        self.invalid: list[list[tuple[Topic, DecodeError]]] = [[] for _ in range(n)]
+        self._handed = 0
         self.passive = [frozenset(Topic(t) for t in c.passive_inputs) for c in ordered]
         for c, ps in zip(ordered, self.passive, strict=True):
             extra = ps - {Topic(t) for t in c.inputs}
@@ -200,7 +218,7 @@ class _Run:
         self.summary = InprocessSummary(final_ns=0)
 
     def has_work(self, i: int, ps: Pass) -> bool:
-        return bool(self.pending[i]) or self.wake[i] == ps.t_ns
+        return bool(self.pending[i]) or self.wake[i] == ps.t_ns or bool(self.invalid[i])
 
     def publish(self, i: int, outs: list[Outbound], now: int) -> None:
         for ob in outs:
@@ -237,6 +255,12 @@ class _Run:
         hook = self.before[i]
         if hook is not None:
             hook(T, lambda outs: self.publish(i, outs, T))
+        if self.invalid[i]:
+            bad, self.invalid[i] = self.invalid[i], []
+            for topic, err in bad:
+                outs = core.on_invalid(topic, err, T)
+                if outs:
+                    self.publish(i, outs, T)
         if self.round_core[i]:
             self.run_round(i, T)
             return
@@ -266,6 +290,13 @@ class _Run:
         outs = core.run_round(p, T, due)
         if outs:
             self.publish(i, outs, T)
+        j = self.handover[i]
+        if j is not None:
+            msgs, bad = core.take_handover()
+            for topic, m in msgs:
+                self.pending[j].append((T, i, self._handed, topic, m))
+                self._handed += 1
+            self.invalid[j].extend(bad)
         self.set_wake(i, T)
 
     def deliver(self, i: int, p: list[Delivery], T: int) -> None:
