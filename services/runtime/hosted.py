@@ -39,7 +39,6 @@ import zenoh
 
 from protocol import (
     ROBOT_UNLOCK,
-    ClockTick,
     DecodeError,
     Event,
     Message,
@@ -62,6 +61,8 @@ from services.runtime.participants import (
     MASTER_NAME,
     LockstepError,
     ParticipantSpec,
+    TickSender,
+    read_done,
 )
 from services.runtime.schedule import Delivery
 from services.runtime.zenoh_session import LivelinessWatcher, announce
@@ -167,10 +168,8 @@ class RemoteController(ControllerStandIn):
         self._participants = list(participants)
         self._round_timeout_s = round_timeout_s
         self._start_timeout_s = start_timeout_s
-        self._record = record
         self._tap = tap
         self._alive = alive
-        self._tick_key = key(rig, Topic.CLOCK_TICK)
         self._cond = threading.Condition()
         self._dones: dict[int, StepDone] = {}
         self._commands: dict[int, VelocityCommand] = {}
@@ -179,8 +178,7 @@ class RemoteController(ControllerStandIn):
         self._given = -1  # seq of the last command handed to the loop
         #: what the host was last told of (the manifest)
         self._told: dict[tuple[str, str], int] = {}
-        self._round = 0
-        self._seq_tick = 0
+        self._ticks = TickSender(rig, record)
         self._wake: int | None = None
         self._last_done: StepDone | None = None
         self._stack: contextlib.ExitStack | None = None
@@ -197,7 +195,7 @@ class RemoteController(ControllerStandIn):
                 stack.callback(sub.undeclare)
             # Batched: the express tick that follows them takes them out with it.
             self._declare_inputs(stack)
-            tick = s.declare_publisher(self._tick_key, express=True,
+            tick = s.declare_publisher(self._ticks.key, express=True,
                                        congestion_control=zenoh.CongestionControl.BLOCK)
             self._pubs[Topic.CLOCK_TICK] = tick
             stack.callback(tick.undeclare)
@@ -215,14 +213,10 @@ class RemoteController(ControllerStandIn):
             self._stack = None
 
     def _on_done(self, sample: zenoh.Sample) -> None:
-        payload = sample.payload.to_bytes()
-        if self._tap is not None:
-            self._tap(str(sample.key_expr), payload)
-        try:
-            d = decode(payload, StepDone)
-        except DecodeError as exc:  # the round then times out, naming this
+        d = read_done(str(sample.key_expr), sample.payload.to_bytes(), self._tap)
+        if isinstance(d, str):  # the round then times out, naming this
             with self._cond:
-                self._bad.append(f"{sample.key_expr}: {exc}")
+                self._bad.append(d)
             return
         with self._cond:
             self._dones[d.round] = d
@@ -255,16 +249,8 @@ class RemoteController(ControllerStandIn):
     # -- the rounds ---------------------------------------------------------------------
     def _tick(self, t: int, active: dict[str, int], manifest: dict[str, int],
               stop: bool = False) -> int:
-        r = self._round
-        self._round += 1
-        msg = ClockTick(seq=self._seq_tick, stamp_ns=t, source=MASTER_NAME, round=r, time_ns=t,
-                        manifest=manifest, active=active, stop=stop)
-        self._seq_tick += 1
-        self._pubs[Topic.CLOCK_TICK].put(encode(msg))
         self.ticks_sent += 1
-        if self._record is not None:
-            self._record(self._tick_key, msg, b"")
-        return r
+        return self._ticks.send(self._pubs[Topic.CLOCK_TICK], t, active, manifest, stop)
 
     def _manifest(self) -> dict[str, int]:
         self._told = dict(self._sent)

@@ -26,7 +26,7 @@ from typing import Any
 
 import zenoh
 
-from protocol import ClockTick, Event, StepDone, Topic, decode, encode, key, validate_rig
+from protocol import Event, StepDone, Topic, encode, key, validate_rig
 from services.core import DEFAULT_MAX_PASSES, SERVICE_ORDER
 from services.runtime.inprocess import Sink
 from services.runtime.lockstep_plan import RoundPlan
@@ -38,6 +38,8 @@ from services.runtime.participants import (
     LocalDone,
     LockstepError,
     ParticipantSpec,
+    TickSender,
+    read_done,
 )
 from services.runtime.schedule import CascadeError, Instant, next_round_instant
 from services.runtime.zenoh_session import LivelinessWatcher, announce
@@ -117,12 +119,11 @@ class ClockMaster:
         self._record = record
         self._tap = tap
         self._stop = stop
-        self._tick_key = key(rig, Topic.CLOCK_TICK)
+        self._ticks = TickSender(rig, record)
         self._cond = threading.Condition()
         self._dones: dict[tuple[str, int], StepDone] = {}
         self._lost: list[str] = []
         self._bad: list[str] = []
-        self._round = 0
         self._awaiting: tuple[int, Sequence[str]] | None = None
         self._gen: Generator[Any, Any, LockstepSummary] | None = None
         self._driving = False
@@ -131,7 +132,6 @@ class ClockMaster:
         self._deadline = 0.0
         self._await_t = 0
         self._await_timeout = 0.0
-        self._seq_tick = 0
         self._seq_event = 0
         self._remote_wait_s = 0.0
         self._pub_tick: Any = None  # the plan's clock/tick publisher, while it runs
@@ -142,14 +142,10 @@ class ClockMaster:
 
     # -- zenoh callbacks ----------------------------------------------------------
     def _on_done(self, sample: zenoh.Sample) -> None:
-        payload = sample.payload.to_bytes()
-        if self._tap is not None:
-            self._tap(str(sample.key_expr), payload)
-        try:
-            d = decode(payload, StepDone)
-        except ValueError as exc:  # DecodeError: say so, the round will then time out
+        d = read_done(str(sample.key_expr), sample.payload.to_bytes(), self._tap)
+        if isinstance(d, str):  # undecodable: say so, the round will then time out
             with self._cond:
-                self._bad.append(f"{sample.key_expr}: {exc}")
+                self._bad.append(d)
                 self._cond.notify_all()
             return
         with self._cond:
@@ -172,15 +168,7 @@ class ClockMaster:
     # -- helpers ------------------------------------------------------------------------
     def _tick(self, pub: Any, t: int, active: dict[str, int], manifest: dict[str, int],
               stop: bool = False) -> int:
-        r = self._round
-        self._round += 1
-        msg = ClockTick(seq=self._seq_tick, stamp_ns=t, source=MASTER_NAME, round=r, time_ns=t,
-                        manifest=manifest, active=active, stop=stop)
-        self._seq_tick += 1
-        pub.put(encode(msg))
-        if self._record is not None:
-            self._record(self._tick_key, msg, b"")
-        return r
+        return self._ticks.send(pub, t, active, manifest, stop)
 
     def _fail(self, pub_events: Any, pub_tick: Any, t: int, why: str) -> None:
         ev = Event(seq=self._seq_event, stamp_ns=t, source=MASTER_NAME, kind="run_failed",
@@ -389,8 +377,8 @@ class ClockMaster:
             lp = local.get(name)
             if lp is None:
                 continue
-            self._round += 1
-            d = lp.run_round(T, self._round, plan.counts)
+            self._ticks.round += 1  # a local round has a number, no tick
+            d = lp.run_round(T, self._ticks.round, plan.counts)
             summary.ticked += 1
             plan.told_local(name)
             plan.absorb(name, d)

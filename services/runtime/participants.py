@@ -10,11 +10,11 @@ driven by plain calls (:class:`InProcessParticipant`).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
-from protocol import Topic
+from protocol import ClockTick, DecodeError, Message, StepDone, Topic, decode, encode, key
 from services.core import SERVICE_ORDER, ServiceCore
 
 __all__ = [
@@ -26,6 +26,8 @@ __all__ = [
     "LocalDone",
     "LockstepError",
     "ParticipantSpec",
+    "TickSender",
+    "read_done",
     "spec_of",
 ]
 
@@ -120,3 +122,40 @@ class InProcessParticipant(ABC):
     def finish(self, t_ns: int) -> dict[str, int]:
         """The run is over at ``t_ns`` (final statistics); returns what it has published
         by then, topic -> last seq, like a round's ``published``."""
+
+
+class TickSender:
+    """The master's ``clock/tick``: ticks numbered by ``round`` (+1 each), each handed to
+    ``record`` (the recording beside the master) as it is sent."""
+
+    def __init__(self, rig: str, record: Callable[[str, Message, bytes], None] | None) -> None:
+        self.key = key(rig, Topic.CLOCK_TICK)
+        self.round = 0
+        self._seq = 0
+        self._record = record
+
+    def send(self, pub: Any, t: int, active: dict[str, int], manifest: dict[str, int],
+             stop: bool = False) -> int:
+        """Put one tick at simulated ``t`` on ``pub``; returns its round."""
+        r = self.round
+        self.round += 1
+        msg = ClockTick(seq=self._seq, stamp_ns=t, source=MASTER_NAME, round=r, time_ns=t,
+                        manifest=manifest, active=active, stop=stop)
+        self._seq += 1
+        pub.put(encode(msg))
+        if self._record is not None:
+            self._record(self.key, msg, b"")
+        return r
+
+
+def read_done(key_expr: str, payload: bytes,
+              tap: Callable[[str, bytes], None] | None) -> StepDone | str:
+    """A ``StepDone`` payload as the master takes it: ``tap`` sees it first (the
+    recording); the decoded message, or why it did not decode (the round then times
+    out, naming it)."""
+    if tap is not None:
+        tap(key_expr, payload)
+    try:
+        return decode(payload, StepDone)
+    except DecodeError as exc:
+        return f"{key_expr}: {exc}"
