@@ -95,8 +95,6 @@ def _worker(case: str, seconds: float, out: str, mode: str = "hosted") -> dict[s
                 "act_inst": summ.activations / max(1, summ.instants),
                 "inst_per_sim_s": summ.instants / seconds, "wall_s": wall, "remote_wait": 0.0,
                 "hosts": {}}
-    from services.runtime import hosted
-
     def capturing(orig: Any) -> Any:
         def run(self: Any) -> Any:
             s = orig(self)
@@ -106,7 +104,13 @@ def _worker(case: str, seconds: float, out: str, mode: str = "hosted") -> dict[s
 
     # hosted with the built-in controller: HostedMaster; the other modes: ClockMaster
     ls.ClockMaster.run = capturing(ls.ClockMaster.run)  # type: ignore[method-assign]
-    hosted.HostedMaster.run = capturing(hosted.HostedMaster.run)  # type: ignore[method-assign]
+    try:
+        from services.runtime import hosted
+    except ImportError:  # a --baseline tree from before HostedMaster
+        pass
+    else:
+        hosted.HostedMaster.run = capturing(  # type: ignore[method-assign]
+            hosted.HostedMaster.run)
     kw: dict[str, Any] = {"recorder_process": True} if mode == "recproc" else {}
     run_scenario(s, "lockstep", out, separate=mode == "separate",
                  controller_cmd=EXTERNAL_CMD if mode == "external" else None, **kw)
