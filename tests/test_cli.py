@@ -136,3 +136,32 @@ def test_paper_takes_a_smoke_duration() -> None:
     args = build_parser().parse_args(["paper", "--only", "group2_flat", "--duration", "2"])
     assert args.duration == 2.0 and args.only == ["group2_flat"]
     assert build_parser().parse_args(["paper"]).duration is None
+
+
+def test_realtime_warnings_count_the_samples_a_late_plant_cost() -> None:
+    """The sensor's own counters reach its ServiceStats (``count.*``), and a sample it
+    dropped for a stale truth is a warning line, not only a lower count; a sample
+    before the first truth (a run's start) is not."""
+    from protocol import Topic
+    from services.assembly import build_core
+    from services.config.scenario import load_scenario
+    from services.launch.run import realtime_cause_lines
+    from services.runtime.host import core_stats_values
+    from tests.ft_sensor.helpers import truth
+
+    s = load_scenario("default", ["plant=spring1d"], duration_s=1.0)
+    sensor = build_core("ft_sensor", s, "realtime")
+    sensor.start(0)
+    period = s.robot.sensor.period_ns
+    sensor.on_timer(0)  # the first instant, no truth yet
+    sensor.on_message(Topic.TRUTH, truth(1_000_000), 1_000_000)
+    # the truth of 1 ms serves the instant of one period; at the next two it is stale
+    sensor.on_timer(3 * period)
+    v = core_stats_values(sensor, 0)
+    assert v["count.samples_stale_truth"] == 2.0, v
+    assert v["count.samples_missing_truth"] == 3.0 and v["count.samples_taken"] == 1.0
+    assert realtime_cause_lines({"services": {"ft_sensor": {"values": v}}}) == [
+        "ft_sensor: 2 of 4 samples not published: the plant's truth was more than one "
+        "sensor period old at the sample instant (the plant ran late)"]
+    v["count.samples_stale_truth"] = 0.0
+    assert realtime_cause_lines({"services": {"ft_sensor": {"values": v}}}) == []

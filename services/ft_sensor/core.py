@@ -144,6 +144,7 @@ class FtSensorCore(ServiceCore):
             "truth_gaps": 0,
             "samples_taken": 0,
             "samples_missing_truth": 0,
+            "samples_stale_truth": 0,
             "samples_skipped": 0,
             "samples_saturated": 0,
             "samples_published": 0,
@@ -210,6 +211,9 @@ class FtSensorCore(ServiceCore):
             if self._last_sim_ns is not None and self._last_sim_ns <= g \
                     and g - self._last_sim_ns <= self.max_truth_age_ns:
                 value = self._filter.output
+            elif self._last_sim_ns is not None and self._last_sim_ns <= g:
+                # a truth, but too old: the plant fell behind (not the start of a run)
+                self.counters["samples_stale_truth"] += 1
             self._captured.append((g, value))
             self._grid_ns += self.period_ns
 

@@ -154,7 +154,22 @@ def realtime_cause_lines(metrics: Mapping[str, Any]) -> list[str]:
     :func:`realtime_timing_warnings`' lines when timers were late too): a put held in a
     sender thread, messages a full send queue dropped, a swapped controller that waited
     for a CPU."""
-    return _tx_lines(metrics) + _controller_lines(metrics)
+    return _tx_lines(metrics) + _sensor_lines(metrics) + _controller_lines(metrics)
+
+
+def _sensor_lines(metrics: Mapping[str, Any]) -> list[str]:
+    """Samples the sensor did not publish because the plant's truth it had was more than
+    one sensor period old (``FtSensorCore.max_truth_age_ns``): a plant that fell behind
+    its deadlines costs samples, which a user otherwise sees only as a lower count."""
+    st = (metrics.get("services") or {}).get("ft_sensor")
+    v = st.get("values") or {} if isinstance(st, Mapping) else {}
+    stale = float(v.get("count.samples_stale_truth", 0.0))
+    if stale <= 0:
+        return []
+    instants = float(v.get("count.samples_taken", 0.0)) + float(
+        v.get("count.samples_missing_truth", 0.0))
+    return [f"ft_sensor: {stale:.0f} of {instants:.0f} samples not published: the plant's truth "
+            "was more than one sensor period old at the sample instant (the plant ran late)"]
 
 
 #: A put that waited this long in a realtime session's sender thread is named (ns).

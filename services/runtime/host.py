@@ -356,10 +356,16 @@ class ServiceHost(ABC):
 
 def core_stats_values(core: ServiceCore, invalid: int) -> dict[str, float]:
     """What every host reports of its core in ``ServiceStats``: payloads that did not
-    decode, messages the core rejected per topic, its links' realised latencies."""
+    decode, messages the core rejected per topic, the core's own counters
+    (``count.<name>``: the sensor's samples dropped for a stale truth, say), its links'
+    realised latencies."""
     v: dict[str, float] = {"invalid": float(invalid)}
     for t, n in core.rejected.items():
         v[f"rejected.{t}"] = float(n)
+    counters = getattr(core, "counters", None)
+    if isinstance(counters, dict):
+        for name, n in counters.items():
+            v[f"count.{name}"] = float(n)
     latencies = getattr(core, "link_latencies", None)
     if callable(latencies):
         for name, val in dict(latencies()).items():
