@@ -97,10 +97,30 @@ class ControllerStandIn(RoundCore):
         self._pubs: dict[Topic, Any] = {}
         #: last seq sent per (producer, topic value)
         self._sent: dict[tuple[str, str], int] = {}
+        self._stack: contextlib.ExitStack | None = None
         #: wall time spent waiting for the controller, and the ticks sent
         self.wait_s = 0.0
         self.ticks_sent = 0
         self.rounds = 0
+
+    def __enter__(self) -> ControllerStandIn:
+        stack = contextlib.ExitStack()
+        try:
+            self._declare(stack)
+        except BaseException:
+            stack.close()
+            raise
+        self._stack = stack
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._stack is not None:
+            self._stack.close()
+            self._stack = None
+
+    @abstractmethod
+    def _declare(self, stack: contextlib.ExitStack) -> None:
+        """Declare the stand-in's publishers and subscribers, undone by ``stack``."""
 
     def _declare_inputs(self, stack: contextlib.ExitStack) -> None:
         """Publishers for the controller's inputs, toward other processes only. Batched
@@ -181,36 +201,22 @@ class RemoteController(ControllerStandIn):
         self._ticks = TickSender(rig, record)
         self._wake: int | None = None
         self._last_done: StepDone | None = None
-        self._stack: contextlib.ExitStack | None = None
 
     # -- zenoh --------------------------------------------------------------------------
-    def __enter__(self) -> RemoteController:
+    def _declare(self, stack: contextlib.ExitStack) -> None:
         s, rig = self._session, self._rig
-        stack = contextlib.ExitStack()
-        try:
-            for sub in (
-                s.declare_subscriber(key(rig, Topic.CLOCK_DONE, self.name), self._on_done),
-                s.declare_subscriber(key(rig, Topic.COMMAND), self._on_command),
-            ):
-                stack.callback(sub.undeclare)
-            # Batched: the express tick that follows them takes them out with it.
-            self._declare_inputs(stack)
-            tick = s.declare_publisher(self._ticks.key, express=True,
-                                       congestion_control=zenoh.CongestionControl.BLOCK)
-            self._pubs[Topic.CLOCK_TICK] = tick
-            stack.callback(tick.undeclare)
-            watcher = stack.enter_context(LivelinessWatcher(s, rig, self._on_alive))
-        except BaseException:
-            stack.close()
-            raise
-        self._watcher = watcher
-        self._stack = stack
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._stack is not None:
-            self._stack.close()
-            self._stack = None
+        for sub in (
+            s.declare_subscriber(key(rig, Topic.CLOCK_DONE, self.name), self._on_done),
+            s.declare_subscriber(key(rig, Topic.COMMAND), self._on_command),
+        ):
+            stack.callback(sub.undeclare)
+        # Batched: the express tick that follows them takes them out with it.
+        self._declare_inputs(stack)
+        tick = s.declare_publisher(self._ticks.key, express=True,
+                                   congestion_control=zenoh.CongestionControl.BLOCK)
+        self._pubs[Topic.CLOCK_TICK] = tick
+        stack.callback(tick.undeclare)
+        self._watcher = stack.enter_context(LivelinessWatcher(s, rig, self._on_alive))
 
     def _on_done(self, sample: zenoh.Sample) -> None:
         d = read_done(str(sample.key_expr), sample.payload.to_bytes(), self._tap)
@@ -440,13 +446,13 @@ class HostedMaster:
                     seq=0, stamp_ns=t_end, source=c.name,
                     values=core_stats_values(c, ctl.payloads_rejected if c.name == ctl.handover_to
                                              else 0), notes=("lockstep",)), b"")
-        published = {f"{c.name}/{t}": n - 1 for c in self.cores
+        published = {f"{c.name}/{t}": n for c in self.cores
                      for t, n in c.published_counts().items()}
-        published.update({f"{ctl.name}/{t}": n for t, n in ctl.published().items()})
+        published.update({f"{ctl.name}/{t}": last + 1 for t, last in ctl.published().items()})
         return LockstepSummary(
             final_ns=t_end, instants=ip.instants, passes=ip.instants, ticked=ip.activations,
             ticks_sent=ctl.ticks_sent, remote_wait_s=ctl.wait_s, wall_s=wall,
-            published={k: v + 1 for k, v in published.items()},
+            published=published,
             stopped_early=ip.stopped_early)
 
     def _fail(self, sink: Sink, t: int, why: str) -> None:

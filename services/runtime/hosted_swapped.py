@@ -54,23 +54,10 @@ class SwappedController(ControllerStandIn):
         self._ext = ExternalController(session, rig, spec, self._box, timeout_s=timeout_s,
                                        alive=alive, tap=tap)
         self._rnd = 0
-        self._stack: contextlib.ExitStack | None = None
 
-    def __enter__(self) -> SwappedController:
-        stack = contextlib.ExitStack()
-        try:
-            self._declare_inputs(stack)
-            stack.enter_context(self._ext)
-        except BaseException:
-            stack.close()
-            raise
-        self._stack = stack
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._stack is not None:
-            self._stack.close()
-            self._stack = None
+    def _declare(self, stack: contextlib.ExitStack) -> None:
+        self._declare_inputs(stack)
+        stack.enter_context(self._ext)
 
     def wait_alive(self, timeout_s: float) -> None:
         """The launcher waited for the process's token before the run."""
