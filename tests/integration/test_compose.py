@@ -185,6 +185,7 @@ def test_compose_scenario_values_default_to_the_default_scenario() -> None:
     assert _floats(env["FORCEHIL_TANGENTIAL_VELOCITY_M_S"]) == (0.0065, 0.0, 0.0)
 
 
+@pytest.mark.realtime
 def test_compose_services_run_locally_to_a_finished_scenario(tmp_path: Path) -> None:
     scenario = "smoke"
     cfg = compose_config(_clean_env(SCENARIO=scenario, FORCEHIL_RIG="composetest"))

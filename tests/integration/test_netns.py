@@ -114,6 +114,7 @@ def _rx_bytes(ns: str) -> int:
                if d.get("ifname", "").startswith("fhv"))
 
 
+@pytest.mark.realtime
 def test_realtime_rig_across_two_namespaces(hosts: Hosts, tmp_path: Path) -> None:
     rig = f"netns{os.getpid() % 100000}"
     s = load_scenario("default", ["plant=spring1d", f"rig={rig}"], duration_s=DURATION_S)

@@ -26,7 +26,7 @@ from tests.support.ros2.netns import (
     pytest_in_netns,
     require_ros2,
 )
-from tests.support.tools import require
+from tests.support.tools import require_realtime_kept
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -132,12 +132,14 @@ def _realtime_checks(m: dict, checks: list[tuple[bool, str]]) -> None:
     late = realtime_timing_warnings(m)
     why = "; ".join(failed) + ". Rig timing: " + ("; ".join(late) or "kept (p99 <= 1 ms)")
     if _rig_lateness_p99_ns(m) > period_ns:
-        require(f"realtime not kept: the rig's timers were more than one sensor period "
-                f"({period_ns / 1e6:g} ms) late at p99, so the checks say nothing about the "
-                f"controller: {why}")
+        require_realtime_kept(
+            f"realtime not kept: the rig's timers were more than one sensor period "
+            f"({period_ns / 1e6:g} ms) late at p99, so the checks say nothing about the "
+            f"controller: {why}")
     pytest.fail(why)
 
 
+@pytest.mark.realtime
 def test_pi_node_holds_force_in_realtime(tmp_path: Path) -> None:
     # The node also calls the dashboard's unlock once: with no protective stop to
     # release, the rig refuses, and says why.
@@ -159,6 +161,7 @@ def test_pi_node_holds_force_in_realtime(tmp_path: Path) -> None:
         (_within(mean, f_d, 0.2), f"mean force {_n(mean)} N, F_d {f_d:g} +- 0.2 N")])
 
 
+@pytest.mark.realtime
 def test_hostile_twists_are_rejected_counted_and_the_rig_keeps_regulating(
         tmp_path: Path) -> None:
     # Every 4th answer is NaN, inf, 50 m/s or in frame tool0, in turn.
@@ -196,6 +199,7 @@ def test_a_node_on_a_wrong_topic_fails_the_run_naming_both(tmp_path: Path) -> No
     assert "within 8 s of the sample" in r.stderr, r.stderr[-3000:]
 
 
+@pytest.mark.realtime
 def test_a_dead_node_is_a_dead_controller(tmp_path: Path) -> None:
     out = tmp_path / "dead"
     r = _run(out, node_cmd(PI, "die_after:=5"), "--shared-emulator", runtime="realtime")

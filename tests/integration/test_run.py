@@ -122,6 +122,7 @@ def test_hosted_lockstep_identical_to_inprocess_pybullet_xmate(tmp_path: Path) -
     assert m_ls["recording_complete"] is True
 
 
+@pytest.mark.realtime
 def test_realtime_run_reports_timing(tmp_path: Path) -> None:
     s = small(1.5)
     m = run_scenario(s, "realtime", tmp_path)
@@ -144,6 +145,7 @@ def test_realtime_run_reports_timing(tmp_path: Path) -> None:
     assert periods is not None
 
 
+@pytest.mark.realtime
 def test_realtime_shared_emulator_is_one_process_with_every_service_timed(
         tmp_path: Path) -> None:
     s = small(1.5)
@@ -174,6 +176,7 @@ def _cmdline(pid: int) -> str:
     return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize(("victim", "separate"), [("plant", True), ("controller", False)])
 def test_killing_a_service_stops_the_run_and_names_it(tmp_path: Path, victim: str,
                                                       separate: bool) -> None:
@@ -224,6 +227,7 @@ def test_controller_needs_a_networked_runtime(tmp_path: Path) -> None:
         run_scenario(small(1.0), "inprocess", tmp_path, controller_cmd="true")
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("runtime", ["lockstep", "realtime"])
 def test_a_controller_that_dies_at_start_fails_the_run_at_once(tmp_path: Path,
                                                                runtime: str) -> None:
@@ -236,6 +240,7 @@ def test_a_controller_that_dies_at_start_fails_the_run_at_once(tmp_path: Path,
     assert time.monotonic() - t0 < 25.0
 
 
+@pytest.mark.realtime
 def test_a_swapped_controller_gets_the_task_and_its_own_exit_status(tmp_path: Path) -> None:
     """Run directly (no sh -c in between): SIGTERM reaches its handler, status 0 is its own."""
     prog = tmp_path / "ctl.py"

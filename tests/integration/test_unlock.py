@@ -79,6 +79,7 @@ def test_operator_unlocks_at_the_same_instant_inprocess_and_in_lockstep(tmp_path
         (pytest.approx(stop.stamp_ns * 1e-9), pytest.approx(unlocked.stamp_ns * 1e-9))]
 
 
+@pytest.mark.realtime
 def test_operator_unlocks_after_5_s_of_rig_time_in_realtime(tmp_path: Path) -> None:
     s = load_scenario("default", [*PRESS, "operator.unlock_after_s=5"], duration_s=8.0)
     m = run_scenario(s, "realtime", tmp_path, shared=True)
@@ -127,6 +128,7 @@ def _wait(pred, timeout_s: float, run: Run) -> None:  # type: ignore[no-untyped-
         time.sleep(0.01)
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("runtime", ["realtime", "lockstep"])
 def test_forcehil_unlock_is_refused_within_5_s_and_accepted_after(
         tmp_path: Path, runtime: str) -> None:

@@ -68,6 +68,7 @@ def _plan() -> tuple[list[tuple[str, FuzzPayload]], dict[str, int], dict[str, in
     return plan, per_key, dict(rec_invalid)
 
 
+@pytest.mark.realtime
 def test_fuzz_every_input_of_a_running_rig(tmp_path: Path) -> None:
     t_plan = time.monotonic()
     plan, per_key, rec_invalid = _plan()

@@ -76,6 +76,7 @@ def _watchdog_checks(rec: list, controller_source: str) -> dict[str, float]:
             "robot_host_max_lag_ms": lag / 1e6, "commands": len(cmds)}
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("victim", ["controller", "ft_sensor"])
 def test_realtime_kill_mid_contact_watchdog_stops(tmp_path: Path, victim: str) -> None:
     run = Run(tmp_path, "realtime", 6.0)

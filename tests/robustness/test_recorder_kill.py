@@ -12,6 +12,7 @@ from tests.support.robust_rig import Run
 pytestmark = pytest.mark.integration
 
 
+@pytest.mark.realtime
 def test_recorder_killed_recording_readable_up_to_1s_before(tmp_path: Path) -> None:
     run = Run(tmp_path, "realtime", 6.0)
     try:

@@ -45,6 +45,7 @@ def _intruder(hub: str, cfg: str | None, stop: threading.Event, sent: list[int],
             sent.append(i)
 
 
+@pytest.mark.realtime
 def test_only_the_controller_identity_commands_the_robot(tmp_path: Path) -> None:
     # A 1 s speedl watchdog instead of 200 ms: on a loaded 2-core machine the realtime
     # controller's replies can lag by more than 200 ms, and the stop that follows is

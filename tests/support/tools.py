@@ -13,7 +13,13 @@ import shutil
 
 import pytest
 
-__all__ = ["require", "require_module", "require_root", "require_tool"]
+__all__ = ["RealtimeNotKept", "require", "require_module", "require_realtime_kept",
+           "require_root", "require_tool"]
+
+
+class RealtimeNotKept(pytest.fail.Exception):  # type: ignore[misc,name-defined]
+    """A realtime run whose rig fell so far behind that its checks say nothing: a
+    failure under ``CI=true`` that ``tests/conftest.py`` runs again."""
 
 
 def _missing(what: str) -> None:
@@ -49,3 +55,14 @@ def require(problem: str | None) -> None:
     """Skip (fail under CI) when ``problem`` says what is missing; nothing when None."""
     if problem is not None:
         _missing(problem)
+
+
+def require_realtime_kept(problem: str | None) -> None:
+    """Skip (under ``CI=true`` fail with ``RealtimeNotKept``, which is run again) when
+    ``problem`` says how the run's realtime timing was not kept; nothing when None."""
+    if problem is None:
+        return
+    if os.environ.get("CI", "").lower() == "true":
+        raise RealtimeNotKept(f"{problem} (CI=true: a realtime run that was not realtime "
+                              "fails the run)", pytrace=False)
+    pytest.skip(problem)
