@@ -12,13 +12,16 @@ repetition, so a noisy neighbour slows them all alike; figures are medians):
 - the ratio inprocess rtf / plant-alone rtf (issue 9 target: >= 0.8 without
   the recorder);
 - ``run_scenario``: the launcher's complete in-process run of the UR5 scenario
-  (recording, metrics, plot), what ``forcehil run``/``paper`` pay per scenario.
+  (recording, metrics, plot), what ``forcehil run``/``paper`` pay per scenario;
+- ``suite point``: the same and its verdict (``suite``'s ``run_point``), what
+  ``forcehil suite`` pays per point.
 
 Cases: the default scenario (paper Group 2 (a), UR5, 8 ms control, 50 ms sensor),
 a Group 3-like Xmate7Pro one (1 ms control, 4 ms sensor), and the default with
 ``plant=spring1d`` (the paper's 1-D model).
 
-    .venv/bin/python benchmarks/bench_speed.py [--quick] [--reps N] [--duration S]
+    .venv/bin/python benchmarks/bench_speed.py [--quick] [--reps N] [--duration S] \\
+        [--only 'suite point,run_scenario']
 
 ``--baseline DIR`` compares against another checkout (e.g. ``git archive HEAD | tar
 -x -C /tmp/base``): one worker subprocess per tree, each importing its tree's code;
@@ -131,6 +134,15 @@ def _run_scenario(s: Scenario, tmp: Path) -> float:
     return s.duration_s / (time.perf_counter() - t0)
 
 
+def _suite_point(s: Scenario, tmp: Path) -> float:
+    """A suite point: the run, its outputs and its verdict (``suite``'s unit of work)."""
+    from services.apps.suite.sweeps import run_point
+
+    t0 = time.perf_counter()
+    run_point(s.name, [], str(tmp / "point"), runtime="inprocess", duration_s=s.duration_s)
+    return s.duration_s / (time.perf_counter() - t0)
+
+
 def _cases(scen: dict[str, Scenario], steps: int,
            run_scenario: bool) -> dict[str, Callable[[Path], float]]:
     cases: dict[str, Callable[[Path], float]] = {}
@@ -140,6 +152,7 @@ def _cases(scen: dict[str, Scenario], steps: int,
         cases[f"{name:9s} inprocess, recorder"] = partial(_inprocess, s, True)
     if run_scenario:
         cases["ur5       run_scenario (all outputs)"] = partial(_run_scenario, scen["ur5"])
+        cases["ur5       suite point (run + verdict)"] = partial(_suite_point, scen["ur5"])
     return cases
 
 
@@ -158,6 +171,8 @@ class _Worker:
                "--duration", str(args.duration), "--steps", str(args.steps)]
         if args.no_run_scenario:
             cmd.append("--no-run-scenario")
+        if args.only:
+            cmd += ["--only", args.only]
         if args.cpu_time:
             cmd.append("--cpu-time")
         env = {**os.environ, "PYTHONPATH": str(tree)}
@@ -208,6 +223,9 @@ def main() -> None:
                          "into a temporary folder, then as --baseline)")
     ap.add_argument("--cpu-time", action="store_true",
                     help="time by the process's CPU time, not the wall clock (noisy machines)")
+    ap.add_argument("--only", default=None, metavar="WORDS",
+                    help="only the cases whose label contains one of these (comma-separated), "
+                         "e.g. 'suite point,run_scenario'")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--steps", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -220,6 +238,10 @@ def main() -> None:
     duration, steps = args.duration, args.steps
     scen = _scenarios(duration)
     cases = _cases(scen, steps, not args.no_run_scenario)
+    if args.only:
+        cases = {k: v for k, v in cases.items() if any(w in k for w in args.only.split(","))}
+        if not cases:
+            ap.error(f"--only {args.only!r} matches no case")
     if args.worker:
         _serve(cases)
         return
@@ -269,8 +291,11 @@ def main() -> None:
     else:
         for label, v in results.items():
             print(f"  {label:40s} rtf {med[label]:6.2f}   (min {min(v):.2f}, max {max(v):.2f})")
-    print("\nratio inprocess rtf / plant-alone rtf (target >= 0.8 without the recorder)")
-    for name in scen:
+    kinds = ("plant alone", "inprocess, no recorder", "inprocess, recorder")
+    shown = [n for n in scen if all(f"{n:9s} {c}" in med for c in kinds)]
+    if shown:
+        print("\nratio inprocess rtf / plant-alone rtf (target >= 0.8 without the recorder)")
+    for name in shown:
         ceiling = med[f"{name:9s} plant alone"]
         no_rec = med[f"{name:9s} inprocess, no recorder"] / ceiling
         rec = med[f"{name:9s} inprocess, recorder"] / ceiling

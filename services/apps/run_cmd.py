@@ -6,7 +6,7 @@ import argparse
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from services.config.scenario import Scenario, dump_scenario, load_scenario
 from services.launch.errors import RunFailed
@@ -18,6 +18,9 @@ from services.launch.run import (
     realtime_timing_warnings,
     run_scenario,
 )
+
+if TYPE_CHECKING:
+    from services.recorder.mcap_writer import Recording
 
 __all__ = ["network_options", "run_command", "service_command", "show_command"]
 
@@ -60,17 +63,19 @@ def run_command(args: argparse.Namespace) -> int:
         if why is not None:
             print(f"forcehil run: --ros2-controller: {why}", file=sys.stderr)
             return 2
+    kept: list[Recording] = []  # in-process: the recording as the recorder kept it
     try:
         m = run_scenario(s, args.runtime, args.out, controller_cmd=args.controller,
                          quiet=args.quiet, net=network_options(args),
                          separate=args.separate_processes, shared=args.shared_emulator,
                          ros2_controller_cmd=ros2,
-                         recorder_process=getattr(args, "recorder_process", False))
+                         recorder_process=getattr(args, "recorder_process", False),
+                         on_recording=kept.append)
     except RunFailed as exc:
         print(f"forcehil run: failed: {exc}", file=sys.stderr)
         return 1
     out = Path(args.out) if args.out else default_out_dir(s)
-    verdict, warnings = _judge(s, out, m)
+    verdict, warnings = _judge(s, out, m, kept[0] if kept else None)
 
     def num(name: str) -> str:
         v = m.get(name)
@@ -111,12 +116,13 @@ def run_command(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def _judge(s: Scenario, out: Path, m: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
+def _judge(s: Scenario, out: Path, m: dict[str, Any], recording: Recording | None = None
+           ) -> tuple[dict[str, Any], list[str]]:
     """The suite's verdict and the run's warnings, also written into metrics.json."""
     from services.apps.verdict import judge_run
     from services.recorder.metrics import write_metrics
 
-    v, warnings = judge_run(s, out, m)
+    v, warnings = judge_run(s, out, m, recording=recording)
     m["verdict"] = v.to_dict()
     m["warnings"] = warnings
     write_metrics(m, out / "metrics.json")

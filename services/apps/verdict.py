@@ -17,10 +17,13 @@ import math
 import re
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from services.apps.suite.criterion import DEFAULT_CRITERION, StabilityCriterion, Verdict, judge
 from services.config.scenario import Scenario
+
+if TYPE_CHECKING:
+    from services.recorder.mcap_writer import Recording
 
 __all__ = ["NEVER_MOVED_M", "REJECTED_WARN_SHARE", "judge_run", "reject_examples",
            "run_warnings", "tool_travel_m"]
@@ -109,13 +112,17 @@ def run_warnings(m: Mapping[str, Any], travel_m: float | None,
 
 
 def judge_run(s: Scenario, out: Path, m: Mapping[str, Any], *,
-              criterion: StabilityCriterion = DEFAULT_CRITERION) -> tuple[Verdict, list[str]]:
-    """The verdict and warnings of the run of ``s`` whose outputs are in ``out``."""
+              criterion: StabilityCriterion = DEFAULT_CRITERION,
+              recording: Recording | None = None) -> tuple[Verdict, list[str]]:
+    """The verdict and warnings of the run of ``s`` whose outputs are in ``out``
+    (``recording``: its recording as the writer kept it, instead of reading the file)."""
     from protocol import Event, GroundTruth, WrenchSample
     from services.recorder.mcap_writer import read_recording
     from services.recorder.metrics import pressing_force
 
-    rec = read_recording(out / "recording.mcap", types=[WrenchSample, GroundTruth, Event])
+    types = [WrenchSample, GroundTruth, Event]
+    rec = (recording.only(types) if recording is not None
+           else read_recording(out / "recording.mcap", types=types))
     normal = m.get("normal_sensor") or (0.0, 0.0, 1.0)
     t, f = pressing_force(rec, normal_sensor=normal, t0_ns=int(m.get("t0_ns") or 0))
     v = judge(t, f, F_d=s.desired_force_N, steady_from_s=s.steady_from_s,

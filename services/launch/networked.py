@@ -15,10 +15,8 @@ another process subscribes to (the controller's inputs, events, statistics);
 ``recorder_process`` starts the recorder as a process of its own instead, and then
 every message goes on Zenoh for it (as realtime always does). ``separate`` gives
 every service its own process in lockstep too, as realtime does by default (same
-recording, slower). Realtime
-with ``shared`` hosts the emulated hardware in one child process
-(:data:`~services.core.EMULATOR_PROCESS`, a
-:class:`~services.runtime.realtime_group.RealtimeGroup`).
+recording, slower). Realtime with ``shared`` hosts the emulated hardware in one child
+process (:data:`~services.core.EMULATOR_PROCESS`, a ``RealtimeGroup``).
 """
 
 from __future__ import annotations
@@ -28,7 +26,7 @@ import os
 import subprocess
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +52,7 @@ from services.launch.supervise import CONTROLLER_GRACE_S
 from services.launch.topology import NetworkOptions, topology
 from services.recorder.beside import BesideRecording, fan_out
 from services.recorder.decided import DecidedRule, DecidedWatch
+from services.recorder.mcap_writer import Recording
 from services.recorder.outputs import RecorderSink, finish_run, run_metadata
 from services.ros2 import BRIDGE_TOKEN, NODE_PROCESS, bridge_command
 from services.runtime.external import ControllerSilent, ExternalController
@@ -159,7 +158,7 @@ class _Rig:
         if self.recorder_process:
             return
         sink = RecorderSink.open(self.out / "recording.mcap", rig=self.s.rig,
-                                 metadata=run_metadata(self.s, self.runtime, 0))
+                                 metadata=run_metadata(self.s, self.runtime, 0), keep=True)
         self.beside = BesideRecording(sink)
         # Keys a consumer here subscribes to itself reach the recording from that
         # consumer, before it acts on them: hosted, the commands (the robot server's
@@ -423,15 +422,15 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
                   quiet: bool, net: NetworkOptions | None = None,
                   separate: bool = False, shared: bool = False,
                   ros2_cmd: str | None = None, recorder_process: bool = False,
-                  decided: DecidedRule | None = None) -> dict[str, Any]:
+                  decided: DecidedRule | None = None,
+                  on_recording: Callable[[Recording], None] | None = None) -> dict[str, Any]:
     """Run ``s`` across processes (see the module docstring); returns the metrics.
 
     ``decided``: hosted lockstep ends the run as soon as its verdict is final, as
     in-process does (``stopped_early_at_s``); ``--separate-processes`` and realtime
-    run to the end.
-
-    Raises :class:`RunFailed` when the run did not complete (the outputs of what
-    was recorded are still written).
+    run to the end. ``on_recording``: called with the recording made in this process
+    (lockstep without ``recorder_process``) as its writer kept it. Raises
+    :class:`RunFailed` when the run did not complete (what was recorded is written).
     """
     if runtime not in ("lockstep", "realtime"):
         raise RunFailed(f"unknown runtime {runtime!r}")
@@ -482,6 +481,9 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
         extra["stopped_early_at_s"] = rig.summary.final_ns * 1e-9 if early else None
         extra["stopped_early_why"] = rig.watch.why if early and rig.watch else None
     invalid = dict(rig.beside.sink.invalid) if rig.beside is not None else {}
+    kept = rig.beside.sink.recorder.kept if rig.beside is not None else None
+    if kept is not None and on_recording is not None:
+        on_recording(kept)
     metrics = finish_run(s, runtime, out, time.monotonic() - t_start, invalid, {**extra,
         "service_exit_codes": {p.name: p.popen.returncode for p in rig.procs},
         "controller_cmd": controller_cmd,
@@ -491,7 +493,7 @@ def run_networked(s: Scenario, runtime: str, out: Path, *, controller_cmd: str |
         **({"controller_scheduling": {**rig.controller_sched,
                                       "policy": rig.controller_policy or "not set"}}
            if rig.controller_sched is not None else {}),
-    })
+    }, recording=kept)
     if failure:
         raise RunFailed(failure)
     return metrics

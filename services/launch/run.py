@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +19,7 @@ from services.config.scenario import Scenario, dump_scenario
 from services.launch.errors import RunFailed
 from services.launch.networked import NetworkOptions, run_networked
 from services.recorder.decided import DecidedRule, DecidedWatch
+from services.recorder.mcap_writer import Recording
 from services.recorder.outputs import RecorderSink, finish_run, run_metadata
 from services.runtime.inprocess import run_inprocess
 
@@ -33,10 +34,13 @@ def default_out_dir(s: Scenario) -> Path:
 
 
 def _run_inprocess(s: Scenario, out: Path, quiet: bool,
-                   decided: DecidedRule | None = None) -> dict[str, Any]:
+                   decided: DecidedRule | None = None,
+                   on_recording: Callable[[Recording], None] | None = None) -> dict[str, Any]:
     cores = build_cores(s)
+    # The recorder keeps what it writes: metrics, force.png and the verdict are made
+    # from it, without reading and decoding the file again (a fifth of a suite point).
     sink = RecorderSink.open(out / "recording.mcap", rig=s.rig,
-                             metadata=run_metadata(s, "inprocess", 0))
+                             metadata=run_metadata(s, "inprocess", 0), keep=True)
     watch = DecidedWatch(decided, sink) if decided is not None else None
     t_start = time.monotonic()
     try:
@@ -58,7 +62,11 @@ def _run_inprocess(s: Scenario, out: Path, quiet: bool,
         extra["stopped_early_at_s"] = (summary.final_ns * 1e-9 if summary.stopped_early
                                        else None)
         extra["stopped_early_why"] = watch.why if summary.stopped_early else None
-    return finish_run(s, "inprocess", out, wall, dict(sink.invalid), extra)
+    kept = sink.recorder.kept
+    assert kept is not None
+    if on_recording is not None:
+        on_recording(kept)
+    return finish_run(s, "inprocess", out, wall, dict(sink.invalid), extra, recording=kept)
 
 
 def run_scenario(
@@ -74,6 +82,7 @@ def run_scenario(
     decided: DecidedRule | None = None,
     ros2_controller_cmd: str | None = None,
     recorder_process: bool = False,
+    on_recording: Callable[[Recording], None] | None = None,
 ) -> dict[str, Any]:
     """Run ``s`` and write recording.mcap, metrics.json, force.png (and logs) to ``out_dir``.
 
@@ -86,7 +95,9 @@ def run_scenario(
     ``ros2_controller_cmd``: a ROS 2 controller, run beside the ROS 2 bridge
     (docs/ros2.md) in place of the built-in controller. ``recorder_process``:
     lockstep with the recorder as a process of its own (by default the launcher
-    records; realtime always has the recorder process).
+    records; realtime always has the recorder process). ``on_recording``: called with
+    the recording's messages as the recorder kept them, where this process recorded
+    (in-process, lockstep): a caller that judges the run then need not read the file.
     Returns the metrics dict. Raises :class:`RunFailed` when the run did not
     complete, and before anything is written when the request cannot run.
     """
@@ -107,11 +118,11 @@ def run_scenario(
     out.mkdir(parents=True, exist_ok=True)
     (out / "scenario.resolved.yaml").write_text(dump_scenario(s), encoding="utf-8")
     if runtime == "inprocess":
-        return _run_inprocess(s, out, quiet, decided)
+        return _run_inprocess(s, out, quiet, decided, on_recording)
     return run_networked(s, runtime, out, controller_cmd=controller_cmd, quiet=quiet,
                          net=net, separate=separate, shared=shared,
                          ros2_cmd=ros2_controller_cmd, recorder_process=recorder_process,
-                         decided=decided)
+                         decided=decided, on_recording=on_recording)
 
 
 def _check_ros2(runtime: str, controller_cmd: str | None) -> None:

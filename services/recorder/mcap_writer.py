@@ -122,6 +122,8 @@ class McapRecorder:
     JSON. ``fsync=True`` additionally fsyncs at every flush (survives power
     loss, not only a killed process; costs a disk round trip per flush).
     ``encoding``: the messages' encoding, a key of :data:`ENCODINGS`.
+    ``keep=True``: also keep what is written, as :func:`read_recording` would give it
+    back (``kept``), so that the run's own outputs need not read the file again.
     """
 
     def __init__(
@@ -134,6 +136,7 @@ class McapRecorder:
         compression: CompressionType = CompressionType.ZSTD,
         fsync: bool = False,
         encoding: str = DEFAULT_ENCODING,
+        keep: bool = False,
     ) -> None:
         if encoding not in ENCODINGS:
             raise ValueError(f"encoding: {encoding!r} is not one of {sorted(ENCODINGS)}")
@@ -158,6 +161,8 @@ class McapRecorder:
         self._pending = 0
         self._last_flush_log_ns: int | None = None
         self._closed = False
+        #: With ``keep``: every message and metadata record written, in file order.
+        self.kept: Recording | None = Recording() if keep else None
         if metadata is not None:
             self.add_metadata(SCENARIO_METADATA, metadata)
         # Header and metadata reach the OS before any message is recorded.
@@ -170,7 +175,10 @@ class McapRecorder:
     def add_metadata(self, name: str, values: Mapping[str, Any]) -> None:
         """Write an MCAP metadata record now (between chunks)."""
         self._check_open()
-        self._writer.add_metadata(name, _metadata_strings(values))
+        strings = _metadata_strings(values)
+        self._writer.add_metadata(name, strings)
+        if self.kept is not None:
+            self.kept.metadata[name] = strings
 
     def _channel(self, key: str, cls: type[protocol.Message]) -> int:
         # A key carries one message type; if a misbehaving publisher puts another
@@ -213,7 +221,12 @@ class McapRecorder:
             ) from exc
         ch = self._channel(key, type(message))
         # MCAP's sequence is uint32; the full seq is in the JSON.
-        self._append(ch, log_time_ns, data, max(message.stamp_ns, 0), message.seq & 0xFFFFFFFF)
+        publish_ns = max(message.stamp_ns, 0)
+        self._append(ch, log_time_ns, data, publish_ns, message.seq & 0xFFFFFFFF)
+        if self.kept is not None:
+            # The object itself: every field is a double, an int or a string, which the
+            # encodings give back exactly (tests/recorder: kept equals read back).
+            self.kept.append(RecordedMessage(key, message, log_time_ns, publish_ns))
         self._counts[key] += 1
         prev = self._max_seq.get(key)
         if prev is None or message.seq > prev:
@@ -339,6 +352,34 @@ class Recording(list[RecordedMessage]):
     def of_type(self, cls: type[protocol.Message]) -> list[RecordedMessage]:
         return [m for m in self if isinstance(m.message, cls)]
 
+    def skip(self, topic: str, publish_time_ns: int) -> None:
+        """Count a message of ``topic`` that was read but not decoded, with its stamp."""
+        self.skipped[topic] += 1
+        last = self.skipped_last_stamp_ns
+        if last is None or publish_time_ns > last:
+            self.skipped_last_stamp_ns = publish_time_ns
+        if is_rig_topic(topic_of_key(topic)):
+            last = self.skipped_rig_last_stamp_ns
+            if last is None or publish_time_ns > last:
+                self.skipped_rig_last_stamp_ns = publish_time_ns
+
+    def only(self, types: Collection[type[protocol.Message]]) -> Recording:
+        """What ``read_recording(path, types=types)`` gives of this recording's file:
+        the messages of those classes, the others counted in ``skipped``."""
+        wanted = frozenset(types)
+        out = Recording()
+        out.truncated, out.tail_error = self.truncated, self.tail_error
+        out.metadata = {k: dict(v) for k, v in self.metadata.items()}
+        out.skipped = Counter(self.skipped)
+        out.skipped_last_stamp_ns = self.skipped_last_stamp_ns
+        out.skipped_rig_last_stamp_ns = self.skipped_rig_last_stamp_ns
+        for m in self:
+            if type(m.message) in wanted:
+                out.append(m)
+            else:
+                out.skip(m.topic, m.publish_time_ns)
+        return out
+
 
 @dataclass
 class _ReadState:
@@ -428,14 +469,7 @@ def _take(rec: Any, state: _ReadState, out: Recording) -> None:
         if state.types is not None and cls not in state.types:
             # Counted with its stamp (the writer's publish_time), so a reader that
             # decodes only what it needs still knows what the file holds.
-            out.skipped[ch.topic] += 1
-            last = out.skipped_last_stamp_ns
-            if last is None or rec.publish_time > last:
-                out.skipped_last_stamp_ns = rec.publish_time
-            if is_rig_topic(topic_of_key(ch.topic)):
-                last = out.skipped_rig_last_stamp_ns
-                if last is None or rec.publish_time > last:
-                    out.skipped_rig_last_stamp_ns = rec.publish_time
+            out.skip(ch.topic, rec.publish_time)
             return
         enc = ENCODINGS.get(ch.message_encoding)
         if enc is None:

@@ -31,7 +31,7 @@ from typing import Any
 import protocol
 from protocol import rig_key, rig_prefix
 from services.config.scenario import Scenario, dump_scenario
-from services.recorder.mcap_writer import McapRecorder, read_recording
+from services.recorder.mcap_writer import McapRecorder, Recording, read_recording
 from services.recorder.metrics import (
     METRICS_TYPES,
     compute_metrics,
@@ -211,18 +211,23 @@ def write_outputs(
     recorder_invalid: Mapping[str, int] | None = None,
     normal_sensor: Sequence[float] = (0.0, 0.0, 1.0),
     normal_base: Sequence[float] | None = None,
+    recording: Recording | None = None,
     **metric_kw: Any,
 ) -> RunOutputs:
     """Read a (possibly truncated) recording, write ``metrics.json`` and ``force.png``.
 
     normal_base: the task's force axis in the base frame (``motion.normal``): with it,
     force.png gets a second panel, the commanded velocity along it.
+    recording: the file's messages as its writer kept them (``McapRecorder(keep=True)``),
+    read from memory instead of from ``recording_path``.
     """
     # Imported here: the recording path of a service should not load matplotlib.
     from services.recorder.plots import plot_force
 
     # The commands too, for the velocity panel (compute_metrics only counts them).
-    rec = read_recording(recording_path, types=(*METRICS_TYPES, protocol.VelocityCommand))
+    types = (*METRICS_TYPES, protocol.VelocityCommand)
+    rec = (recording.only(types) if recording is not None
+           else read_recording(recording_path, types=types))
     metrics = compute_metrics(rec, F_d=F_d, steady_from_s=steady_from_s, wall_s=wall_s,
                               recorder_invalid=recorder_invalid, normal_sensor=normal_sensor,
                               **metric_kw)
@@ -286,9 +291,11 @@ def run_metadata(s: Scenario, runtime: str, t0_ns: int) -> dict[str, Any]:
 
 def finish_run(s: Scenario, runtime: str, out: Path, wall_s: float,
                sink_invalid: dict[str, int],
-               extra: dict[str, Any] | None = None) -> dict[str, Any]:
+               extra: dict[str, Any] | None = None,
+               recording: Recording | None = None) -> dict[str, Any]:
     """Write metrics.json and force.png of the recording in ``out``; returns the metrics
-    (``extra`` merged in: what only the launcher knows, such as exit statuses)."""
+    (``extra`` merged in: what only the launcher knows, such as exit statuses).
+    ``recording``: its messages as the writer kept them (not read from the file)."""
     outputs = write_outputs(
         out / "recording.mcap",
         out,
@@ -304,6 +311,7 @@ def finish_run(s: Scenario, runtime: str, out: Path, wall_s: float,
         runtime=runtime,
         seed=s.seed,
         duration_s=s.duration_s,
+        recording=recording,
     )
     metrics = outputs.metrics
     if runtime == "realtime":  # beside force.png: timer lateness against time

@@ -21,11 +21,14 @@ from concurrent.futures import Future
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from services.apps.cluster import CaseExecutor, make_executor
 from services.apps.progress import Progress
 from services.apps.suite.criterion import DEFAULT_CRITERION, StabilityCriterion
+
+if TYPE_CHECKING:
+    from services.recorder.mcap_writer import Recording
 
 __all__ = [
     "AXIS_SPECS",
@@ -277,16 +280,20 @@ def run_point(
     s = load_scenario(scenario, list(overrides), duration_s=duration_s)
     out = Path(out_dir)
     t0 = time.monotonic()
+    kept: list[Recording] = []
     try:
         # A run whose verdict is final stops there (in-process: the run loop's).
         m = run_scenario(s, runtime, out, controller_cmd=controller_cmd, quiet=True,
-                         decided=decided_rule(s.desired_force_N, criterion))
+                         decided=decided_rule(s.desired_force_N, criterion),
+                         on_recording=kept.append)
     except (RunFailed, OSError, RuntimeError) as exc:
         return PointResult(tuple(overrides), str(out), _failed_verdict(s.desired_force_N, str(exc)),
                            wall_s=time.monotonic() - t0, error=str(exc))
     wall = time.monotonic() - t0
     rec_path = out / "recording.mcap"
-    v, warnings = judge_run(s, out, m, criterion=criterion)
+    # In-process, the recording as the recorder kept it: the file is not read again.
+    v, warnings = judge_run(s, out, m, criterion=criterion,
+                            recording=kept[0] if kept else None)
     # The point's metrics.json says what its suite row says (as forcehil run's does).
     write_metrics({**m, "verdict": v.to_dict(), "warnings": warnings}, out / "metrics.json")
     if not keep_recording:
