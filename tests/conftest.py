@@ -11,6 +11,8 @@ is the test's outcome: a broken rig fails every attempt.
 
 from __future__ import annotations
 
+import os
+
 import pytest
 from _pytest.runner import runtestprotocol
 
@@ -18,6 +20,10 @@ from tests.support.starved import STARVED_STEAL, cpu_times, steal_between, wait_
 from tests.support.tools import RealtimeNotKept
 
 ATTEMPTS = 3
+#: Reruns in one session at most: a host starved all along must not stretch a CI run past
+#: its limit (each rerun costs its test and up to QUIET_WAIT_S); after these, a failure
+#: stands at once, and the summary says the budget ran out. FORCEHIL_MAX_RERUNS overrides.
+MAX_RERUNS = int(os.environ.get("FORCEHIL_MAX_RERUNS", "10"))
 _RERUNS = pytest.StashKey[list[str]]()
 _VOID = pytest.StashKey[bool]()
 
@@ -54,11 +60,16 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
         steal = steal_between(before, cpu_times())
         failed = next((r for r in reports if r.failed), None)
         why = _why_void(item, steal) if failed is not None else None
+        reruns = item.config.stash[_RERUNS]
         if why is None or attempt == ATTEMPTS:
+            break
+        if len(reruns) >= MAX_RERUNS:
+            reruns.append(f"{item.nodeid}: not run again ({why}): the session's "
+                          f"{MAX_RERUNS} reruns are spent")
             break
         first = (failed.longreprtext.strip().splitlines() or [""])[-1][:200]
         quiet = wait_for_quiet()
-        item.config.stash[_RERUNS].append(
+        reruns.append(
             f"{item.nodeid}: attempt {attempt} failed and was run again: {why} "
             f"(then {quiet:.0%} after the wait); it said: {first}")
     for report in reports:

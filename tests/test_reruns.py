@@ -44,13 +44,18 @@ def test_unmarked_void_is_not_rerun():
 '''
 
 
-def test_a_void_attempt_is_run_again_and_a_real_failure_is_not(tmp_path: Path) -> None:
+def _pytest(tmp_path: Path, **env: str) -> tuple[subprocess.CompletedProcess[str],
+                                                  dict[str, int]]:
     (tmp_path / "test_cases.py").write_text(CASES)
-    env = dict(os.environ, PYTHONPATH=str(REPO), FORCEHIL_QUIET_WAIT_S="0")
+    e = dict(os.environ, PYTHONPATH=str(REPO), FORCEHIL_QUIET_WAIT_S="0", **env)
     r = subprocess.run([sys.executable, "-m", "pytest", "-p", "tests.conftest", "-c",
                         os.devnull, "-p", "no:cacheprovider", "-q", str(tmp_path)],
-                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
-    counts = {n: int((tmp_path / n).read_text()) for n in "abcd"}
+                       cwd=tmp_path, env=e, capture_output=True, text=True, timeout=120)
+    return r, {n: int((tmp_path / n).read_text()) for n in "abcd"}
+
+
+def test_a_void_attempt_is_run_again_and_a_real_failure_is_not(tmp_path: Path) -> None:
+    r, counts = _pytest(tmp_path)
     # A plain failure is void only after a second or more on a starved machine: the
     # steal of a few milliseconds says nothing, so "c" runs once however busy the host.
     assert counts == {"a": 2, "b": ATTEMPTS, "c": 1, "d": 1}, r.stdout
@@ -58,6 +63,13 @@ def test_a_void_attempt_is_run_again_and_a_real_failure_is_not(tmp_path: Path) -
     assert "realtime tests run again on a starved machine" in r.stdout
     assert "test_void_once_then_passes: attempt 1 failed and was run again" in r.stdout
     assert "test_unmarked_void_is_not_rerun: attempt" not in r.stdout
+
+
+def test_the_sessions_reruns_are_bounded(tmp_path: Path) -> None:
+    r, counts = _pytest(tmp_path, FORCEHIL_MAX_RERUNS="1")
+    assert counts == {"a": 2, "b": 1, "c": 1, "d": 1}, r.stdout
+    assert "test_void_every_time: not run again" in r.stdout
+    assert "the session's 1 reruns are spent" in r.stdout
 
 
 def test_steal_is_read_from_proc_stat(tmp_path: Path) -> None:

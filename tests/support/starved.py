@@ -22,7 +22,7 @@ __all__ = ["STARVED_STEAL", "CpuTimes", "cpu_times", "steal_between", "wait_for_
 STARVED_STEAL = 0.10
 #: Before a rerun the machine is given this long to go quiet (below half the threshold);
 #: FORCEHIL_QUIET_WAIT_S overrides it (0: one window).
-QUIET_WAIT_S = float(os.environ.get("FORCEHIL_QUIET_WAIT_S", "60"))
+QUIET_WAIT_S = float(os.environ.get("FORCEHIL_QUIET_WAIT_S", "30"))
 
 
 @dataclass(frozen=True)
