@@ -5,7 +5,13 @@ The loop is what a realtime host does between its timers and nothing else
 service's here, at this moment. Compare a rig's ``forcehil bench --what realtime``
 figures against it: far above it is the rig's own doing, near it is the machine.
 
-    .venv/bin/python benchmarks/bench_machine.py [--duration S] [--periods-ms 1,10]
+    .venv/bin/python benchmarks/bench_machine.py [--duration S] [--periods-ms 1,10] \\
+        [--speed-s S]
+
+``--speed-s`` (default 20, 0: none) adds the CPU's speed as a thread sees it: fixed work
+per 200 ms of its own CPU time, window after window (``machine_probe.cpu_speed``). A
+spread well above 1 is a host that runs this vCPU slower at times without counting it
+as steal; a rig's step then costs that much more.
 """
 
 from __future__ import annotations
@@ -14,7 +20,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from services.runtime.machine_probe import ProbeResult, bare_loop
+from services.runtime.machine_probe import ProbeResult, SpeedResult, bare_loop, cpu_speed
 
 __all__ = ["format_tables", "main", "run"]
 
@@ -36,13 +42,27 @@ def format_tables(results: Sequence[ProbeResult]) -> str:
     return "\n".join(lines)
 
 
+def format_speed(r: SpeedResult) -> str:
+    return "\n".join([
+        f"### The CPU's speed as one thread sees it: kernels per {r.window_ns / 1e6:g} ms of "
+        "its CPU time", "",
+        "| windows | min | p10 | median | max | max / min |", "|---:|---:|---:|---:|---:|---:|",
+        f"| {r.windows} | {r.min:.0f} | {r.p10:.0f} | {r.median:.0f} | {r.max:.0f} | "
+        f"{r.spread:.2f} |"])
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     ap.add_argument("--duration", type=float, default=10.0, help="seconds per period")
     ap.add_argument("--periods-ms", default="1,10")
+    ap.add_argument("--speed-s", type=float, default=20.0,
+                    help="seconds of the CPU speed probe (0: none)")
     a = ap.parse_args(argv)
     periods = [float(x) for x in a.periods_ms.split(",") if x]
     print(format_tables(run(a.duration, periods)))
+    if a.speed_s > 0:
+        print()
+        print(format_speed(cpu_speed(a.speed_s)))
     return 0
 
 

@@ -79,8 +79,9 @@ def bench_command(args: argparse.Namespace) -> int:
             # Both layouts side by side: docs/BENCHMARKS.md quotes them together.
             table = mod.format_tables(mod.run(out=out / "realtime",
                                               layouts=("separate", "shared")))
-        elif w == "machine":
-            table = mod.format_tables(mod.run())
+        elif w == "machine":  # the bare loop, then the CPU's own speed over 20 s
+            table = mod.format_tables(mod.run()) + "\n\n" + mod.format_speed(
+                mod.cpu_speed(20.0))
         else:
             table = mod.format_tables(mod.run(out=out / "scale"))
         print(table, flush=True)

@@ -23,8 +23,8 @@ import sys
 import time
 from dataclasses import asdict, dataclass
 
-__all__ = ["BESIDE_PERIOD_NS", "SPIN_NS", "ProbeResult", "bare_loop", "collect", "machine_line",
-           "print_json", "read_steal_ns", "start_beside"]
+__all__ = ["BESIDE_PERIOD_NS", "SPIN_NS", "ProbeResult", "SpeedResult", "bare_loop", "collect",
+           "cpu_speed", "machine_line", "print_json", "read_steal_ns", "start_beside"]
 
 #: The period of the probe that runs beside a realtime rig (10 ms: ~2 % of a core).
 BESIDE_PERIOD_NS = 10_000_000
@@ -143,3 +143,47 @@ def machine_line(r: ProbeResult | dict[str, float]) -> str:
 def print_json(duration_s: float, period_ns: int, end_ns: int | None = None) -> None:
     """The probe process's body: run the loop, print its result as one JSON line."""
     print(json.dumps(asdict(bare_loop(duration_s, period_ns, end_ns=end_ns))), flush=True)
+
+
+@dataclass(frozen=True)
+class SpeedResult:
+    """How much fixed work one thread got done per ``window_ns`` of its own CPU time,
+    window after window (kernels: a 2000-term integer sum each)."""
+
+    window_ns: int
+    windows: int
+    min: float
+    p10: float
+    median: float
+    max: float
+
+    @property
+    def spread(self) -> float:
+        """Fastest window over the slowest: 1.0 on a machine whose CPU time is fixed work."""
+        return self.max / self.min if self.min > 0 else math.inf
+
+
+def cpu_speed(duration_s: float, window_ns: int = 200_000_000) -> SpeedResult:
+    """The machine's speed as a thread sees it, over ``duration_s`` of wall time.
+
+    Steal counts the time the hypervisor runs other guests instead of this one; it does
+    not count a vCPU that runs, but slower (a busy sibling hyperthread on the host, a
+    shared cache, the clock). Then the same work costs more CPU time. On this project's
+    2-core VM, idle, one 40 s run of this gave 238-640 kernels per 200 ms of CPU time
+    (a 2.7x spread, steal about 1 %): the rig's steps cost that much more at times, which
+    no scheduling setting in the guest can give back (docs/BENCHMARKS.md, session 11).
+    """
+    out: list[int] = []
+    end = time.monotonic() + duration_s
+    while time.monotonic() < end or not out:  # bounded: duration_s, at least one window
+        c0 = time.thread_time_ns()
+        n = 0
+        while time.thread_time_ns() - c0 < window_ns:
+            x = 0
+            for i in range(2000):
+                x += i * i
+            n += 1
+        out.append(n)
+    out.sort()
+    return SpeedResult(window_ns, len(out), float(out[0]), float(out[len(out) // 10]),
+                       float(out[len(out) // 2]), float(out[-1]))

@@ -33,3 +33,13 @@ def test_the_probe_spins_as_the_hosts_do() -> None:
     from services.runtime import machine_probe, realtime
 
     assert machine_probe.SPIN_NS == realtime.SPIN_NS
+
+
+def test_cpu_speed_counts_fixed_work_per_window_of_cpu_time() -> None:
+    from services.runtime.machine_probe import cpu_speed
+
+    r = cpu_speed(0.3, window_ns=50_000_000)
+    assert r.windows >= 1 and r.window_ns == 50_000_000
+    assert 0 < r.min <= r.p10 <= r.median <= r.max and r.spread >= 1.0
+    one = cpu_speed(0.0, window_ns=20_000_000)  # at least one window, however short
+    assert one.windows == 1 and one.spread == 1.0
