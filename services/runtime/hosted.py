@@ -65,7 +65,7 @@ from services.runtime.participants import (
     read_done,
 )
 from services.runtime.schedule import Delivery
-from services.runtime.zenoh_session import LivelinessWatcher, announce
+from services.runtime.zenoh_session import Declared, LivelinessWatcher, announce
 
 __all__ = ["ControllerStandIn", "HostedMaster", "RemoteController"]
 
@@ -74,7 +74,7 @@ __all__ = ["ControllerStandIn", "HostedMaster", "RemoteController"]
 WIRE_TOPICS = frozenset((Topic.EVENTS, Topic.STATS))
 
 
-class ControllerStandIn(RoundCore):
+class ControllerStandIn(Declared, RoundCore):
     """The controller in another process, as a core of the loop: what
     :class:`HostedMaster` needs of it beside :class:`~services.runtime.inprocess.RoundCore`.
     Use as a context manager (its publishers and subscribers)."""
@@ -97,26 +97,10 @@ class ControllerStandIn(RoundCore):
         self._pubs: dict[Topic, Any] = {}
         #: last seq sent per (producer, topic value)
         self._sent: dict[tuple[str, str], int] = {}
-        self._stack: contextlib.ExitStack | None = None
         #: wall time spent waiting for the controller, and the ticks sent
         self.wait_s = 0.0
         self.ticks_sent = 0
         self.rounds = 0
-
-    def __enter__(self) -> ControllerStandIn:
-        stack = contextlib.ExitStack()
-        try:
-            self._declare(stack)
-        except BaseException:
-            stack.close()
-            raise
-        self._stack = stack
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._stack is not None:
-            self._stack.close()
-            self._stack = None
 
     @abstractmethod
     def _declare(self, stack: contextlib.ExitStack) -> None:

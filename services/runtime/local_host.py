@@ -21,7 +21,7 @@ from services.runtime.host import HostError, HostOptions, Inbox
 from services.runtime.inprocess import Sink
 from services.runtime.lockstep_host import LockstepHost
 from services.runtime.participants import InProcessParticipant, LocalDone, spec_of
-from services.runtime.zenoh_session import announce
+from services.runtime.zenoh_session import Declared, announce
 
 __all__ = ["LocalHost", "local_hosts"]
 
@@ -71,7 +71,7 @@ class _LocalServiceHost(LockstepHost):
                     ob.message.seq] = ob.message
 
 
-class LocalHost(InProcessParticipant):
+class LocalHost(Declared, InProcessParticipant):
     """One core that a :class:`~services.runtime.lockstep.ClockMaster` drives in its own
     process: the same round semantics as a :class:`ServiceHost` in its own process
     (deliveries, lazy stepping, an external controller's reply), with no hop.
@@ -97,7 +97,6 @@ class LocalHost(InProcessParticipant):
         #: participants whose messages reach this host through a stand-in (an
         #: external controller's), delivered at the round's instant
         self._proxied: set[str] = set()
-        self._stack: contextlib.ExitStack | None = None
 
     def proxied_by(self, source: str, topic: Topic) -> Inbox:
         """``source``'s ``topic`` reaches this host through a stand-in, not Zenoh: it is
@@ -109,27 +108,15 @@ class LocalHost(InProcessParticipant):
         self._proxied.add(source)
         return self.host.inbox
 
-    def __enter__(self) -> LocalHost:
+    def _declare(self, stack: contextlib.ExitStack) -> None:
         h = self.host
-        stack = contextlib.ExitStack()
-        try:
-            for t in self._subscribe:
-                sub = h.session.declare_subscriber(key(h.opt.rig, t),
-                                                   _tapped(self.tap, h._on_input(t)))
-                stack.callback(sub.undeclare)
-            for qbl in h.declare_queryables():
-                stack.callback(qbl.undeclare)
-            stack.enter_context(announce(h.session, h.opt.rig, h.name))
-        except BaseException:
-            stack.close()
-            raise
-        self._stack = stack
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._stack is not None:
-            self._stack.close()
-            self._stack = None
+        for t in self._subscribe:
+            sub = h.session.declare_subscriber(key(h.opt.rig, t),
+                                               _tapped(self.tap, h._on_input(t)))
+            stack.callback(sub.undeclare)
+        for qbl in h.declare_queryables():
+            stack.callback(qbl.undeclare)
+        stack.enter_context(announce(h.session, h.opt.rig, h.name))
 
     def subscribed_keys(self) -> list[str]:
         """The keys this host subscribes to (what reaches it from other processes)."""

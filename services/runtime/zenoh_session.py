@@ -20,10 +20,11 @@ import os
 import secrets
 import socket
 import threading
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, Self
 
 import zenoh
 
@@ -38,6 +39,7 @@ __all__ = [
     "ENV_RIG",
     "ENV_ZID",
     "ZENOH_MODES",
+    "Declared",
     "LivelinessWatcher",
     "ZenohOptions",
     "announce",
@@ -253,6 +255,33 @@ def announce(session: zenoh.Session, rig: str, service: str) -> Iterator[Any]:
         yield token
     finally:
         token.undeclare()
+
+
+class Declared(ABC):
+    """A context manager for what a participant declares on a session (subscribers,
+    queryables, tokens): :meth:`_declare` enters them on an ``ExitStack``, which is
+    undone at exit, and at once if declaring fails halfway."""
+
+    _stack: ExitStack | None = None
+
+    @abstractmethod
+    def _declare(self, stack: ExitStack) -> None:
+        """Declare, each with its undoing on ``stack``."""
+
+    def __enter__(self) -> Self:
+        stack = ExitStack()
+        try:
+            self._declare(stack)
+        except BaseException:
+            stack.close()
+            raise
+        self._stack = stack
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._stack is not None:
+            self._stack.close()
+            self._stack = None
 
 
 class LivelinessWatcher:

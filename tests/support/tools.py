@@ -22,8 +22,11 @@ class RealtimeNotKept(pytest.fail.Exception):  # type: ignore[misc,name-defined]
     failure under ``CI=true`` that ``tests/conftest.py`` runs again."""
 
 
-def _missing(what: str) -> None:
+def _missing(what: str, *, void_realtime: bool = False) -> None:
     if os.environ.get("CI", "").lower() == "true":
+        if void_realtime:
+            raise RealtimeNotKept(f"{what} (CI=true: a realtime run that was not realtime "
+                                  "fails the run)", pytrace=False)
         pytest.fail(f"{what} (CI=true: a missing tool fails the run)")
     pytest.skip(what)
 
@@ -60,9 +63,5 @@ def require(problem: str | None) -> None:
 def require_realtime_kept(problem: str | None) -> None:
     """Skip (under ``CI=true`` fail with ``RealtimeNotKept``, which is run again) when
     ``problem`` says how the run's realtime timing was not kept; nothing when None."""
-    if problem is None:
-        return
-    if os.environ.get("CI", "").lower() == "true":
-        raise RealtimeNotKept(f"{problem} (CI=true: a realtime run that was not realtime "
-                              "fails the run)", pytrace=False)
-    pytest.skip(problem)
+    if problem is not None:
+        _missing(problem, void_realtime=True)
